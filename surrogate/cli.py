@@ -112,11 +112,41 @@ def _print_scan(summary, out) -> None:
               f"{100 * ood['share']:.1f} % of the samples (see summary.json)")
 
 
+def _print_store_scan(run) -> None:
+    info = run.result.summary["store"]
+    init = run.result.summary["initial_damage"]
+    print(f"  store {info['url']}: scan {info['scan_id']} saved; damage state of route "
+          f"{info['route']!r} as of {info['as_of']}: {init['segments_damaged']} rail "
+          f"segment(s) damaged, largest Miner sum {init['max']:.3g}")
+    if info["traffic_source"] == "records":
+        print(f"  dates from the recorded traffic: {info['traffic_mgt_per_year']:.1f} MGT/year")
+
+
+def _cmd_scan_db(args, settings, out) -> int:
+    from surrogate.maintenance import scan_to_dir_with_store
+    from surrogate.store import open_store
+
+    if len(args.routes) != 1 or args.scheduler is not None:
+        raise InputError("applies to a single route only (no --scheduler)", field="db")
+    if args.initial_damage is not None:
+        raise InputError("give either --db (the store's damage state) or --initial-damage",
+                         field="initial-damage")
+    with open_store(args.db or None) as store, progress_bar("scan", not args.quiet) as cb:
+        run = scan_to_dir_with_store(args.routes[0], out, store, train_path=args.train,
+                                     model_path=args.model, settings=settings,
+                                     on_progress=cb)
+    _print_scan(run.result.summary, out)
+    _print_store_scan(run)
+    return 0
+
+
 def _cmd_scan(args) -> int:
     from surrogate.scan import scan_network, scan_to_dir
 
     settings = _scan_settings(args)
     out = Path(args.out)
+    if args.db is not None:
+        return _cmd_scan_db(args, settings, out)
     if len(args.routes) == 1 and args.scheduler is None:
         with progress_bar("scan", not args.quiet) as cb:
             summary = scan_to_dir(args.routes[0], out, train_path=args.train,
@@ -157,6 +187,188 @@ def _cmd_ingest(args) -> int:
             print(f"ingest {r.kind}: {r.file}: {r.n_records} records, {r.n_new} new, "
                   f"{r.n_existing} already stored ({r.wall_s:.2f} s)")
     return 0
+
+
+def _whatif_condition(args):
+    from surrogate.whatif import Condition, friction_presets
+
+    mu = args.friction
+    if mu is None:
+        mu = friction_presets()[args.rail_state]
+    return Condition(speed_kmh=args.speed_kmh, notch=args.notch, radius_m=args.radius_m,
+                     cant_mm=args.cant_mm, friction_coefficient=mu,
+                     coupler_force_kn=args.coupler_force_kn)
+
+
+def _fmt(x, spec) -> str:
+    try:
+        return format(float(x), spec) if x == x else "-"
+    except (TypeError, ValueError):
+        return str(x)
+
+
+def _print_whatif(res, check) -> None:
+    c, si = res.condition, res.conditions_si
+    where = ("tangent track" if c.radius_m == 0 else
+             f"{'right' if c.radius_m > 0 else 'left'}-hand curve R = {abs(c.radius_m):g} m")
+    print(f"whatif: {c.speed_kmh:g} km/h, notch {c.notch}, {where}, cant {c.cant_mm:g} mm "
+          f"(cant deficiency {si['cant_deficiency_mm']:+.0f} mm), friction "
+          f"{c.friction_coefficient:g}, FLong {si['coupler_force_n'] / 1e3:.0f} kN"
+          f"{'' if c.coupler_force_kn is not None else ' (steady balance)'}; "
+          f"{res.rail_grade} rail")
+    if res.out_of_domain:
+        print(f"  WARNING: outside the surrogate's training domain "
+              f"({res.out_of_domain_feature}): the values are extrapolated")
+    head = f"  {'wheel':5s} {'rail':11s} {'Tγ [N]':>9s} {'± std':>7s} {'regime':12s} " \
+           f"{'RCF index/pass':>14s}"
+    if check is not None:
+        head += f" {'physics Tγ':>10s} {'diff [N]':>8s} {'regime':12s}"
+    print(head)
+    for k, w in res.wheels.iterrows():
+        rail = f"{w['rail']}{' ' + w['high_low'] if w['high_low'] else ''}"
+        line = (f"  {w['wheel']:5s} {rail:11s} {_fmt(w['tgamma_n'], '9.1f')} "
+                f"{_fmt(w['tgamma_std_n'], '7.1f')} {w['regime']:12s} "
+                f"{_fmt(w['rcf_damage'], '14.3e')}")
+        if check is not None:
+            p = check.wheels.iloc[k]
+            line += (f" {_fmt(p['tgamma_physics_n'], '10.1f')} "
+                     f"{_fmt(p['difference_n'], '+8.1f')} {p['regime_physics'] or '-':12s}")
+        print(line)
+    for _, r in res.rails.iterrows():
+        heavy = ("never" if not r["mgt_to_heavy"] < float("inf")
+                 else f"after {r['mgt_to_heavy']:.1f} MGT")
+        print(f"  {r['rail']:5s} rail ({r['high_low'] or 'tangent'}): one locomotive pass "
+              f"{r['damage_per_pass']:.3e} Miner; as traffic of this locomotive alone "
+              f"{r['rcf_per_100mgt'] * 1e6:.2f}e-6 per 100 MGT ({r['severity']}), heavy RCF "
+              f"{heavy}")
+    if check is not None:
+        if check.converged:
+            print(f"  physics check: |surrogate - physics| max {check.max_abs_difference_n:.1f}"
+                  f" N, mean {check.mean_abs_difference_n:.1f} N; regimes agree on "
+                  f"{check.regimes_agree}/12 wheels ({check.physics_wall_s:.2f} s)")
+        else:
+            print("  physics check: the physics found no steady state for this condition")
+
+
+def _print_sweep(sw) -> None:
+    print(f"sweep of {sw.label} ({len(sw.values)} values), {sw.rail_grade} rail")
+    phys = "damage_per_pass_physics" in sw.rails.columns
+    print(f"  {sw.label:>26s} {'rail':5s} {'mean Tγ [N]':>11s} {'max Tγ [N]':>10s} "
+          f"{'RCF/100 MGT':>12s} {'severity':9s}" + (f" {'physics':>12s}" if phys else "")
+          + " domain")
+    for _, r in sw.rails.iterrows():
+        print(f"  {r['value']:26.4g} {r['rail']:5s} {r['mean_tgamma_n']:11.1f} "
+              f"{r['max_tgamma_n']:10.1f} {r['rcf_per_100mgt'] * 1e6:10.2f}e-6 "
+              f"{r['severity']:9s}"
+              + (f" {r['rcf_per_100mgt_physics'] * 1e6:10.2f}e-6" if phys else "")
+              + (" outside" if r["out_of_domain"] else " inside"))
+
+
+def _cmd_whatif(args) -> int:
+    from surrogate import load_model
+    from surrogate.whatif import check_physics, evaluate, sweep
+
+    cond = _whatif_condition(args)
+    model = load_model(args.model)
+    if args.sweep is not None:
+        for name in ("sweep_from", "sweep_to"):
+            if getattr(args, name) is None:
+                raise InputError("a sweep needs --from and --to", field=name.split("_")[1])
+        sw = sweep(model, cond, args.sweep, args.sweep_from, args.sweep_to, args.steps,
+                   args.rail_grade, physics=args.check_physics)
+        _print_sweep(sw)
+        if args.csv:
+            sw.wheels.to_csv(args.csv, index=False, float_format="%.6g")
+            print(f"  per wheel and value: {args.csv}")
+        return 0
+    res = evaluate(model, cond, args.rail_grade)
+    check = check_physics(model, cond, args.rail_grade, surrogate=res) \
+        if args.check_physics else None
+    _print_whatif(res, check)
+    if args.csv:
+        table = res.wheels if check is None else res.wheels.merge(
+            check.wheels[["wheel", "tgamma_physics_n", "difference_n", "regime_physics"]],
+            on="wheel")
+        table.to_csv(args.csv, index=False, float_format="%.6g")
+        print(f"  table: {args.csv}")
+    return 0
+
+
+def _add_whatif_parser(sub) -> None:
+    from surrogate.whatif import SWEEP_VARIABLES
+
+    p = sub.add_parser("whatif", help="one operating condition: Tγ per wheel, regime, RCF "
+                                      "index from the surrogate (and the physics check, "
+                                      "sweeps)",
+                       description="Tγ of the locomotive's 12 wheels for one operating "
+                                   "condition from the surrogate, with the ensemble spread, "
+                                   "each wheel's damage regime and RCF index per wheel pass, "
+                                   "per rail the damage of a locomotive pass and its Table 1 "
+                                   "class, and the domain flag.")
+    p.add_argument("--speed-kmh", type=float, required=True, help="speed [km/h]")
+    p.add_argument("--notch", type=int, required=True, help="notch -8..8 (- = dynamic brake)")
+    p.add_argument("--radius-m", type=float, default=0.0,
+                   help="curve radius [m]: + right-hand, - left-hand, 0 tangent (default)")
+    p.add_argument("--cant-mm", type=float, default=0.0, help="applied cant [mm] (default 0)")
+    p.add_argument("--friction", type=float, default=None, metavar="MU",
+                   help="peak friction coefficient (default the --rail-state preset)")
+    p.add_argument("--rail-state", choices=["dry", "wet"], default="dry",
+                   help="friction preset: dry 0.44 (the paper's), wet 0.30 (Polach 2005)")
+    p.add_argument("--coupler-force-kn", type=float, default=None,
+                   help="FLong [kN] (default: the lead locomotive's steady balance)")
+    p.add_argument("--rail-grade", default="premium", choices=["premium", "normal"],
+                   help="rail grade of the damage function (default premium)")
+    p.add_argument("--model", default=None, help="surrogate model path (default shipped)")
+    p.add_argument("--check-physics", action="store_true",
+                   help="also the reference physics (steady state, ~40 ms a condition)")
+    p.add_argument("--sweep", choices=list(SWEEP_VARIABLES), default=None,
+                   help="vary one input, the others fixed")
+    p.add_argument("--from", dest="sweep_from", type=float, default=None,
+                   help="first value of the sweep (its unit)")
+    p.add_argument("--to", dest="sweep_to", type=float, default=None,
+                   help="last value of the sweep")
+    p.add_argument("--steps", type=int, default=25, help="values in the sweep (default 25)")
+    p.add_argument("--csv", default=None, metavar="FILE", help="also write the table")
+    p.set_defaults(func=_cmd_whatif)
+
+
+def _cmd_compare(args) -> int:
+    from surrogate.compare import compare_to_dir
+
+    cmp_ = compare_to_dir(args.scan_a, args.scan_b, args.out, labels=tuple(args.labels))
+    a, b = cmp_.labels
+    print(f"compare: {a} = {args.scan_a}, {b} = {args.scan_b} -> {args.out}")
+    for d in cmp_.differences:
+        print(f"  {d['setting']}: {d['a']} -> {d['b']}")
+    if not cmp_.differences:
+        print("  (the two scans have the same settings)")
+    for rail in ("left", "right"):
+        f = cmp_.rails[cmp_.rails["rail"] == rail].set_index("scenario")
+        if f.empty:
+            continue
+        ra, rb = f.loc[a], f.loc[b]
+        hs_a, hs_b = (int(r["segments_heavy"] + r["segments_severe"]) for r in (ra, rb))
+        print(f"  {rail:5s} rail: heavy or severe segments {hs_a} -> {hs_b}; least MGT to heavy "
+              f"{ra['min_mgt_to_heavy']:.1f} -> {rb['min_mgt_to_heavy']:.1f}; grinding "
+              f"{ra['grinding_km']:.2f} -> {rb['grinding_km']:.2f} km; "
+              f"{int(rb['segments_worse'])} segment(s) worse, {int(rb['segments_better'])} "
+              "better")
+    return 0
+
+
+def _add_compare_parser(sub) -> None:
+    p = sub.add_parser("compare", help="compare two route scans of the same route (side by "
+                                       "side and the difference)",
+                       description="Compare two scan output folders (railtwin scan --out) of "
+                                   "the same route: per segment and rail the values of both "
+                                   "and B - A (comparison.csv), per rail the severity counts, "
+                                   "MGT to heavy and grinding of each (comparison.json).")
+    p.add_argument("scan_a", metavar="DIR_A", help="scan output folder A")
+    p.add_argument("scan_b", metavar="DIR_B", help="scan output folder B")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--labels", nargs=2, default=["A", "B"], metavar=("A", "B"),
+                   help="names of the two scenarios (e.g. dry wet)")
+    p.set_defaults(func=_cmd_compare)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -247,8 +459,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=-1,
                    help="local processes for several routes (-1 = all cores)")
     p.add_argument("--scheduler", default=None, help="Dask scheduler address (tcp://host:port)")
+    p.add_argument("--db", nargs="?", const="", default=None, metavar="URL",
+                   help="start from the store's damage state as of --as-of (default today: "
+                        "the traffic since each segment's last grinding) and save the scan "
+                        "in the store; without URL $RAILTWIN_DB or the default SQLite file; "
+                        "without --traffic-mgt-per-year the recorded traffic of the last "
+                        "year gives the dates")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_scan)
+
+    _add_whatif_parser(sub)
+    _add_compare_parser(sub)
 
     p = sub.add_parser("ingest", help="store field records: grinding, inspections, traffic, "
                                       "runs (formats: data/field/README.md)")

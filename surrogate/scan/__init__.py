@@ -53,7 +53,7 @@ from surrogate.scan.engine import (
 )
 from surrogate.scan.plan import grinding_plan, merge_stretches
 from surrogate.scan.report import load_initial_damage, plot_rcf_along_route, write_outputs
-from surrogate.scan.run import scan_network, scan_to_dir
+from surrogate.scan.run import scan_file, scan_network, scan_to_dir
 from surrogate.scan.settings import (
     PLAN_COLUMNS,
     RAILS,
@@ -76,4 +76,4 @@ __all__ = ["SCAN_FORMAT", "RAILS", "SEGMENT_COLUMNS", "SEGMENT_COLUMN_DOCS", "PL
            "VehicleDamageModel", "SurrogateDamageModel", "LocomotiveFractionDamageModel",
            "ScanResult", "scan_route", "segment_edges", "pad_route", "initial_damage_on_grid",
            "grinding_plan", "merge_stretches", "load_initial_damage", "plot_rcf_along_route",
-           "write_outputs", "scan_to_dir", "scan_network"]
+           "write_outputs", "scan_file", "scan_to_dir", "scan_network"]

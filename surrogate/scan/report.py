@@ -43,7 +43,27 @@ def _segments_for_csv(frame: pd.DataFrame) -> pd.DataFrame:
 
 
 #: Colours of the Table 1 bands (none/wear, light, medium, heavy, severe).
-_BAND_COLOURS = ("#ececec", "#e3f4dd", "#fff6c8", "#fde2c4", "#f9cccc")
+BAND_COLOURS = ("#ececec", "#e3f4dd", "#fff6c8", "#fde2c4", "#f9cccc")
+#: Labels of the Table 1 bands, in the order of :data:`BAND_COLOURS`.
+BAND_LABELS = ("none: no crack growth (wear)", "light: < 0.5 mm", "medium: 0.5-1 mm",
+               "heavy: 1-3 mm", "severe: > 3 mm")
+#: Line colour of each rail in the plots (the app's charts use the same).
+RAIL_COLOURS = {"left": "#1f4e9a", "right": "#8e24aa"}
+
+
+def table1_bands(rail_grade: str) -> pd.DataFrame:
+    """The Table 1 bands of a rail grade for plots: ``severity, lower, upper, colour, label``.
+
+    ``lower``/``upper`` in RCF index per 100 MGT [-] (none: -inf to 0; severe: the heavy
+    bound to +inf), colours :data:`BAND_COLOURS`, labels :data:`BAND_LABELS`.
+    """
+    from physics.damage import SEVERITY_LEVELS
+
+    t = severity_thresholds(rail_grade)
+    edges = [-np.inf, 0.0, t["light"], t["medium"], t["heavy"], np.inf]
+    return pd.DataFrame({"severity": list(SEVERITY_LEVELS), "lower": edges[:-1],
+                         "upper": edges[1:], "colour": list(BAND_COLOURS),
+                         "label": list(BAND_LABELS)})
 
 
 def plot_rcf_along_route(result: ScanResult, path) -> None:
@@ -81,13 +101,12 @@ def plot_rcf_along_route(result: ScanResult, path) -> None:
     bottom = max(min(-bounds[1], 1.6 * float(np.nanmin(y_all))), -3.0 * bounds[0])
     ax.set_yscale("symlog", linthresh=bounds[0], linscale=1.0)
     edges = [bottom, 0.0, *bounds, top]
-    labels = ["none: no crack growth (wear)", "light: < 0.5 mm", "medium: 0.5-1 mm",
-              "heavy: 1-3 mm", "severe: > 3 mm"]
+    labels = BAND_LABELS
     for k in range(5):
-        ax.axhspan(edges[k], edges[k + 1], color=_BAND_COLOURS[k], zorder=0, lw=0)
-    handles = [Patch(color=_BAND_COLOURS[k], label=labels[k]) for k in range(4, -1, -1)]
+        ax.axhspan(edges[k], edges[k + 1], color=BAND_COLOURS[k], zorder=0, lw=0)
+    handles = [Patch(color=BAND_COLOURS[k], label=labels[k]) for k in range(4, -1, -1)]
     cut = 0
-    for rail, colour in (("left", "#1f4e9a"), ("right", "#8e24aa")):
+    for rail, colour in RAIL_COLOURS.items():
         f = seg[seg["rail"] == rail].sort_values("start_m")
         if f.empty:
             continue
@@ -199,18 +218,19 @@ def _is_scan_output(path: Path) -> bool:
 
 
 @contextmanager
-def atomic_output_dir(out_dir):
+def atomic_output_dir(out_dir, *, replaceable=_is_scan_output, what="a scan output"):
     """Yield a temporary folder next to ``out_dir``; rename it to ``out_dir`` on success.
 
-    An existing ``out_dir`` is replaced only if it is empty or a previous scan output; nothing
-    is left half-written when the body fails.
+    An existing ``out_dir`` is replaced only if it is empty or ``replaceable(out_dir)`` (by
+    default: a previous scan output; ``what`` names that kind in the error); nothing is left
+    half-written when the body fails.
     """
     out = Path(out_dir)
     if out.exists():
         if not out.is_dir():
             raise InputError("exists and is not a folder", file=out, field="out")
-        if any(out.iterdir()) and not _is_scan_output(out):
-            raise InputError("exists and is not a scan output folder (not replaced); choose "
+        if any(out.iterdir()) and not replaceable(out):
+            raise InputError(f"exists and is not {what} folder (not replaced); choose "
                              "another --out", file=out, field="out")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))

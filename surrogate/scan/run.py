@@ -1,6 +1,7 @@
 """File edges of the scan: load a route, train and model, scan, write; several routes in parallel.
 
-:func:`scan_to_dir` and :func:`scan_network` are what ``railtwin scan`` (and the app) call.
+:func:`scan_to_dir` and :func:`scan_network` are what ``railtwin scan`` calls;
+:func:`scan_file` is the in-memory scan of a file (the app; :mod:`surrogate.maintenance`).
 """
 
 from __future__ import annotations
@@ -98,6 +99,22 @@ def _default_train_path():
     return DATA_DIR / "trains" / "ahmad2023_4l160w.toml"
 
 
+def scan_file(route_path, *, train_path=None, model_path=None, settings=None,
+              initial_damage=None, on_progress=None):
+    """Scan one route file in memory (what :func:`scan_to_dir` writes); return the ScanResult.
+
+    Parameters as :func:`scan_to_dir`; ``initial_damage`` a table ``start_m, end_m, rail,
+    damage`` (:func:`load_initial_damage`, or the store's damage state). The summary names
+    the route and train files and the model's versions.
+    """
+    settings = ScanSettings() if settings is None else settings
+    train_path = _default_train_path() if train_path is None else train_path
+    info = _checked_model_info(model_path, settings)
+    result = _scan_one(route_path, train_path, model_path, settings,
+                       initial_damage=initial_damage, on_progress=on_progress)
+    return _with_model_info(result, info)
+
+
 def scan_to_dir(route_path, out_dir, *, train_path=None, model_path=None, settings=None,
                 initial_damage_path=None, on_progress=None) -> dict:
     """Scan one route file and write the outputs to ``out_dir`` (atomically); return the summary.
@@ -115,14 +132,11 @@ def scan_to_dir(route_path, out_dir, *, train_path=None, model_path=None, settin
         CSV ``start_m, end_m, rail, damage`` (:func:`load_initial_damage`).
     on_progress : callable(done, total), optional
     """
-    settings = ScanSettings() if settings is None else settings
-    train_path = _default_train_path() if train_path is None else train_path
     initial = None if initial_damage_path is None else load_initial_damage(initial_damage_path)
-    info = _checked_model_info(model_path, settings)
     with atomic_output_dir(out_dir) as tmp:
-        result = _scan_one(route_path, train_path, model_path, settings,
-                           initial_damage=initial, on_progress=on_progress)
-        summary = write_outputs(_with_model_info(result, info), tmp)
+        result = scan_file(route_path, train_path=train_path, model_path=model_path,
+                           settings=settings, initial_damage=initial, on_progress=on_progress)
+        summary = write_outputs(result, tmp)
     return summary
 
 
