@@ -493,6 +493,60 @@ def rail_state(store: st.Store, route: str, as_of=None, *, scan_id: int | None =
     return out
 
 
-__all__ = ["TRAFFIC_WINDOW_DAYS", "StoreScan", "apply_damage_state",
-           "recorded_traffic_mgt_per_year", "scan_with_store", "scan_to_dir_with_store",
-           "stored_scan_result", "plan_from_stored_scan", "rail_state"]
+# ------------------------------------------------------------------ records typed in a form
+#: Columns of a one-record file per kind (the :mod:`surrogate.ingest` formats).
+FORM_COLUMNS = {
+    "grinding": ("date", "route", "start_m", "end_m", "rail", "metal_removed_mm"),
+    "inspections": ("date", "route", "chainage_m", "rail", "method", "severity",
+                    "crack_depth_mm"),
+}
+
+
+def form_record_csv(kind: str, record: dict) -> str:
+    """A record typed into a form as the CSV text :func:`surrogate.ingest.ingest` reads.
+
+    The app writes it to a file and ingests that file, so a typed record goes through the
+    same validation as ``railtwin ingest`` (nothing is checked here beyond the kind and the
+    columns; empty or None values are empty cells).
+
+    Parameters
+    ----------
+    kind : {"grinding", "inspections"}
+    record : dict
+        Values by the columns of :data:`FORM_COLUMNS` in the file's units (mm, m, ISO dates).
+
+    Raises
+    ------
+    InputError
+        Another kind, or a key that is not a column of the kind.
+    """
+    import csv
+    import io
+
+    if kind not in FORM_COLUMNS:
+        raise InputError(f"records of kind {kind!r} are not typed in a form; valid are "
+                         f"{list(FORM_COLUMNS)}", field="kind")
+    cols = FORM_COLUMNS[kind]
+    extra = [k for k in record if k not in cols]
+    if extra:
+        raise InputError(f"unknown column(s) {extra}; the {kind} columns are {list(cols)}",
+                         field=extra[0])
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(cols)
+
+    def cell(v):
+        if v is None or (isinstance(v, float) and math.isnan(v)):
+            return ""
+        if isinstance(v, dt.date):
+            return v.isoformat()
+        return f"{v:.10g}" if isinstance(v, float) else str(v)
+
+    w.writerow([cell(record.get(c)) for c in cols])
+    return buf.getvalue()
+
+
+__all__ = ["TRAFFIC_WINDOW_DAYS", "FORM_COLUMNS", "form_record_csv", "StoreScan",
+           "apply_damage_state", "recorded_traffic_mgt_per_year", "scan_with_store",
+           "scan_to_dir_with_store", "stored_scan_result", "plan_from_stored_scan",
+           "rail_state"]

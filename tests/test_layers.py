@@ -1,8 +1,8 @@
 """The import layers of DESIGN.md, enforced on the source (ast, nothing is imported).
 
 physics <- surrogate core (doe, generate, model, train, registry) <- decision support
-(scan, store, ingest, retrain, whatif, compare, maintenance) <- (cli, app.py): no import
-points back up, and no two modules of physics or surrogate import each other, directly or
+(scan, store, ingest, retrain, whatif, compare, maintenance, catalog) <- (cli, app.py): no
+import points back up, and no two modules of physics or surrogate import each other, directly or
 through others. Every import counts, also one inside a function (a lazy import hides a
 cycle, it does not remove it). Modules that do not exist yet are simply not checked.
 """
@@ -18,7 +18,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("physics", "surrogate")
 #: Layer of a module by its name: higher layers may import lower ones, never the reverse.
 CORE = ("doe", "generate", "model", "train", "registry")
-DECISION = ("scan", "store", "ingest", "retrain", "whatif", "compare", "maintenance")
+DECISION = ("scan", "store", "ingest", "retrain", "whatif", "compare", "maintenance",
+            "catalog")
 LAYER = {"physics": 0, "core": 1, "decision": 2, "cli": 3, "app": 3}
 
 

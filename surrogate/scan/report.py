@@ -35,10 +35,13 @@ def load_initial_damage(path) -> pd.DataFrame:
                           what="initial damage file")
 
 
-def _segments_for_csv(frame: pd.DataFrame) -> pd.DataFrame:
+def segments_for_csv(frame: pd.DataFrame) -> pd.DataFrame:
+    """A segment table (or grinding plan) as the CSV files hold it: every date column
+    (``date_*``, ``due_date``, ``last_ground``) as ``YYYY-MM-DD``, "" for never."""
     out = frame.copy()
-    for c in ("date_light", "date_medium", "date_heavy"):
-        out[c] = pd.to_datetime(out[c]).dt.strftime("%Y-%m-%d").fillna("")
+    for c in out.columns:
+        if c.startswith("date_") or c in ("due_date", "last_ground"):
+            out[c] = pd.to_datetime(out[c]).dt.strftime("%Y-%m-%d").fillna("")
     return out
 
 
@@ -173,10 +176,9 @@ def write_outputs(result: ScanResult, out_dir) -> dict:
     out = Path(out_dir)
     t0 = time.perf_counter()
     seg = result.segments
-    _segments_for_csv(seg).to_csv(out / "segments.csv", index=False, float_format="%.6g")
+    segments_for_csv(seg).to_csv(out / "segments.csv", index=False, float_format="%.6g")
     seg.to_parquet(out / "segments.parquet", index=False)
-    plan = result.grinding_plan.copy()
-    plan["due_date"] = pd.to_datetime(plan["due_date"]).dt.strftime("%Y-%m-%d").fillna("")
+    plan = segments_for_csv(result.grinding_plan)
     plan.to_csv(out / "grinding_plan.csv", index=False, float_format="%.6g")
     plot_rcf_along_route(result, out / "rcf_along_route.png")
     summary = dict(result.summary)
