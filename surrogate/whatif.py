@@ -272,47 +272,82 @@ def _check_grade(rail_grade):
                          field="rail_grade")
 
 
+def _wheel_tables(curvature_1_m, tgamma_n, std_n, rail_grade) -> pd.DataFrame:
+    """Per-wheel rows of n conditions (arrays (n,), (n, 12), (n, 12)), condition by condition.
+
+    Columns ``k`` (the condition's position) and :data:`WHEEL_COLUMNS`; NaN Tγ (no physics
+    solution) gives NaN index and an empty regime.
+    """
+    curv = np.atleast_1d(np.asarray(curvature_1_m, dtype=float))
+    tg = np.atleast_2d(np.asarray(tgamma_n, dtype=float))
+    std = np.atleast_2d(np.asarray(std_n, dtype=float))
+    n, m = tg.shape
+    flat = tg.ravel()
+    ok = np.isfinite(flat)
+    regime = np.full(flat.size, "", dtype=object)
+    index = np.full(flat.size, np.nan)
+    if ok.any():
+        regime[ok] = damage_regime(flat[ok], rail_grade)
+        index[ok] = rcf_damage(flat[ok], rail_grade)
+    rail = np.array(["left" if w[2] == "l" else "right" for w in WHEELS])
+    hl = {r: high_low_rail(curv, r) for r in ("left", "right")}
+    return pd.DataFrame({
+        "k": np.repeat(np.arange(n), m),
+        "wheel": np.tile(np.array(WHEELS, dtype=object), n),
+        "bogie": np.tile([int(w[0]) for w in WHEELS], n),
+        "axle": np.tile([int(w[1]) for w in WHEELS], n),
+        "side": np.tile([w[2] for w in WHEELS], n), "rail": np.tile(rail, n),
+        "high_low": np.where(np.tile(rail, n) == "left", np.repeat(hl["left"], m),
+                             np.repeat(hl["right"], m)).astype(object),
+        "offset_m": np.tile(np.repeat(wheelset_offsets_m(), 2), n), "tgamma_n": flat,
+        "tgamma_std_n": std.ravel(), "regime": regime, "rcf_damage": index})
+
+
+def _rail_tables(wheels: pd.DataFrame, n: int, rail_grade) -> pd.DataFrame:
+    """Per rail and condition: the six wheels' Tγ and one locomotive pass's damage and
+    Table 1 quantities (rows ``k``, left then right)."""
+    mgt_pass = locomotive_mass_kg() / 1e9
+    g = wheels.groupby(["k", "rail"], sort=True)
+    d = g["rcf_damage"].sum(min_count=6).to_numpy()       # NaN unless all six wheels known
+    ok = np.isfinite(d)
+    rate = np.full(d.shape, np.nan)
+    severity = np.full(d.shape, "", dtype=object)
+    heavy = np.full(d.shape, np.nan)
+    if ok.any():
+        acc = rail_damage_accounting(d[ok], mgt_pass, rail_grade)
+        rate[ok] = acc["rcf_per_100mgt"]
+        severity[ok] = acc["severity"]
+        heavy[ok] = acc["mgt_to_heavy"]
+    keys = g.size().index
+    return pd.DataFrame({"k": keys.get_level_values(0), "rail": keys.get_level_values(1),
+                         "high_low": g["high_low"].first().to_numpy(),
+                         "mean_tgamma_n": g["tgamma_n"].mean().to_numpy(),
+                         "max_tgamma_n": g["tgamma_n"].max().to_numpy(), "damage_per_pass": d,
+                         "rcf_per_100mgt": rate, "severity": severity, "mgt_to_heavy": heavy})
+
+
 def _wheel_frame(curvature_1_m, tgamma_n, std_n, rail_grade) -> pd.DataFrame:
     """The per-wheel table of one condition (Tγ and std arrays in :data:`WHEELS` order)."""
-    off = np.repeat(wheelset_offsets_m(), 2)
-    rail = ["left" if w[2] == "l" else "right" for w in WHEELS]
-    tg = np.asarray(tgamma_n, dtype=float)
-    ok = np.isfinite(tg)
-    regime = np.full(len(WHEELS), "", dtype=object)
-    index = np.full(len(WHEELS), np.nan)
-    if ok.any():
-        regime[ok] = damage_regime(tg[ok], rail_grade)
-        index[ok] = rcf_damage(tg[ok], rail_grade)
-    return pd.DataFrame({
-        "wheel": list(WHEELS), "bogie": [int(w[0]) for w in WHEELS],
-        "axle": [int(w[1]) for w in WHEELS], "side": [w[2] for w in WHEELS], "rail": rail,
-        "high_low": [str(high_low_rail(curvature_1_m, r)) for r in rail], "offset_m": off,
-        "tgamma_n": tg, "tgamma_std_n": np.asarray(std_n, dtype=float), "regime": regime,
-        "rcf_damage": index})[list(WHEEL_COLUMNS)]
+    return _wheel_tables([curvature_1_m], [tgamma_n], [std_n],
+                         rail_grade)[list(WHEEL_COLUMNS)]
 
 
 def _rail_frame(wheels: pd.DataFrame, rail_grade) -> pd.DataFrame:
     """Per rail: the six wheels' Tγ and one locomotive pass's damage and Table 1 quantities."""
-    rows = []
-    mgt_pass = locomotive_mass_kg() / 1e9
-    for rail in ("left", "right"):
-        w = wheels[wheels["rail"] == rail]
-        d = float(w["rcf_damage"].sum()) if w["rcf_damage"].notna().all() else math.nan
-        acc = (rail_damage_accounting(d, mgt_pass, rail_grade) if math.isfinite(d)
-               else None)
-        rows.append({"rail": rail, "high_low": w["high_low"].iloc[0],
-                     "mean_tgamma_n": float(w["tgamma_n"].mean()),
-                     "max_tgamma_n": float(w["tgamma_n"].max()), "damage_per_pass": d,
-                     "rcf_per_100mgt": float(acc["rcf_per_100mgt"]) if acc else math.nan,
-                     "severity": str(acc["severity"]) if acc else "",
-                     "mgt_to_heavy": float(acc["mgt_to_heavy"]) if acc else math.nan})
-    return pd.DataFrame(rows, columns=list(RAIL_COLUMNS))
+    return _rail_tables(wheels.assign(k=0), 1, rail_grade)[list(RAIL_COLUMNS)]
+
+
+#: Torch threads for a what-if's prediction: a few rows, where the thread pool's start-up
+#: dominates (one thread: ~8 ms a condition; two on a busy machine: ~140 ms).
+TORCH_THREADS = 1
 
 
 def _predict(model, frame: pd.DataFrame) -> pd.DataFrame:
     from physics.conditions import TGAMMA_COLUMNS
+    from surrogate.scan.vehicles import torch_threads
 
-    pred = model.predict(frame)
+    with torch_threads(TORCH_THREADS):
+        pred = model.predict(frame)
     missing = [c for c in TGAMMA_COLUMNS if c not in pred.columns]
     if missing:
         raise InputError(f"the model's predictions lack {missing}", field="model")
@@ -570,26 +605,22 @@ def sweep(model, base: Condition, variable: str, start: float, stop: float, step
            else np.zeros(len(values), bool))
     tg_p = (physics_tgamma(frame)[list(TGAMMA_COLUMNS)].to_numpy(dtype=float) if physics
             else None)
-    wheel_parts, rail_parts = [], []
-    for i, (v, c) in enumerate(zip(values, conds, strict=True)):
-        w = _wheel_frame(c.curvature_1_m, tg[i], std[i], rail_grade)
-        r = _rail_frame(w, rail_grade)
-        if tg_p is not None:
-            wp = _wheel_frame(c.curvature_1_m, tg_p[i], std[i], rail_grade)
-            rp = _rail_frame(wp, rail_grade)
-            w["tgamma_physics_n"] = wp["tgamma_n"].to_numpy()
-            w["rcf_damage_physics"] = wp["rcf_damage"].to_numpy()
-            r["damage_per_pass_physics"] = rp["damage_per_pass"].to_numpy()
-            r["rcf_per_100mgt_physics"] = rp["rcf_per_100mgt"].to_numpy()
-        for part in (w, r):
-            part.insert(0, "value", float(v))
-            part["out_of_domain"] = bool(ood[i])
-        wheel_parts.append(w)
-        rail_parts.append(r)
+    curv = np.array([c.curvature_1_m for c in conds])
+    wheels = _wheel_tables(curv, tg, std, rail_grade)
+    rails = _rail_tables(wheels, len(values), rail_grade)
+    if tg_p is not None:
+        wp = _wheel_tables(curv, tg_p, std, rail_grade)
+        rp = _rail_tables(wp, len(values), rail_grade)
+        wheels["tgamma_physics_n"] = wp["tgamma_n"].to_numpy()
+        wheels["rcf_damage_physics"] = wp["rcf_damage"].to_numpy()
+        rails["damage_per_pass_physics"] = rp["damage_per_pass"].to_numpy()
+        rails["rcf_per_100mgt_physics"] = rp["rcf_per_100mgt"].to_numpy()
+    for part in (wheels, rails):
+        k = part.pop("k").to_numpy()
+        part.insert(0, "value", values[k])
+        part["out_of_domain"] = ood[k]
     return Sweep(variable=variable, label=SWEEP_VARIABLES[variable][0], values=values,
-                 wheels=pd.concat(wheel_parts, ignore_index=True),
-                 rails=pd.concat(rail_parts, ignore_index=True), base=base,
-                 rail_grade=rail_grade)
+                 wheels=wheels, rails=rails, base=base, rail_grade=rail_grade)
 
 
 __all__ = ["REGIMES", "WHEEL_COLUMNS", "RAIL_COLUMNS", "CHECK_COLUMNS", "SWEEP_VARIABLES",

@@ -69,6 +69,23 @@ def table1_bands(rail_grade: str) -> pd.DataFrame:
                          "label": list(BAND_LABELS)})
 
 
+def rcf_axis_limits(rcf_per_100mgt, rail_grade: str) -> tuple[float, float]:
+    """Limits of an RCF-per-100-MGT axis in units of 1e-6: ``(bottom, top)``.
+
+    Top: 1.6 x the larger of the heavy bound and the largest value; bottom: the wear side
+    down to 1.6 x the smallest value, at least to minus the medium bound and at most to
+    -3 x the light bound (RCF is what the plan acts on; deeper wear is drawn at the axis).
+    """
+    t = severity_thresholds(rail_grade)
+    light, medium, heavy = (t[k] * 1e6 for k in ("light", "medium", "heavy"))
+    y = np.asarray(rcf_per_100mgt, dtype=float) * 1e6
+    y = y[np.isfinite(y)] if y.size else np.zeros(1)
+    y = y if y.size else np.zeros(1)
+    top = max(1.6 * heavy, 1.6 * float(np.max(y)))
+    bottom = max(min(-medium, 1.6 * float(np.min(y))), -3.0 * light)
+    return bottom, top
+
+
 def plot_rcf_along_route(result: ScanResult, path) -> None:
     """Draw RCF per 100 MGT along the route, both rails, Table 1 bands, curves and sites.
 
@@ -98,10 +115,8 @@ def plot_rcf_along_route(result: ScanResult, path) -> None:
     bounds = np.array([t["light"], t["medium"], t["heavy"]]) * 1e6
     fig, (ax, axk) = plt.subplots(2, 1, figsize=(12, 6.6), sharex=True, dpi=110,
                                   gridspec_kw={"height_ratios": [3.2, 1], "hspace": 0.08})
-    y_all = seg["rcf_per_100mgt"].to_numpy() * 1e6 if len(seg) else np.zeros(1)
-    top = max(1.6 * bounds[2], 1.6 * float(np.nanmax(y_all)))
-    # the wear side down to 3 x the light bound (RCF is what the plan acts on)
-    bottom = max(min(-bounds[1], 1.6 * float(np.nanmin(y_all))), -3.0 * bounds[0])
+    bottom, top = rcf_axis_limits(seg["rcf_per_100mgt"].to_numpy() if len(seg) else [0.0],
+                                  grade)
     ax.set_yscale("symlog", linthresh=bounds[0], linscale=1.0)
     edges = [bottom, 0.0, *bounds, top]
     labels = BAND_LABELS

@@ -134,7 +134,9 @@ class VehicleDamageModel(Protocol):
 
 
 @contextmanager
-def _torch_threads(n):
+def torch_threads(n):
+    """Run the block with ``n`` torch threads, the previous count restored afterwards (on two
+    busy cores one thread is several times faster than two: components.md)."""
     import torch
 
     before = torch.get_num_threads()
@@ -212,7 +214,7 @@ class SurrogateDamageModel:
             raise InputError("no vehicle passed a sample point", field="samples")
         cond = pd.concat(frames, ignore_index=True)
         if "torch" in sys.modules:
-            with _torch_threads(self.torch_threads):
+            with torch_threads(self.torch_threads):
                 pred = self.model.predict(cond)
         else:
             pred = self.model.predict(cond)

@@ -1,0 +1,1239 @@
+"""railtwin: the planner's app. ``streamlit run app.py``.
+
+A thin page over the library (STYLE.md, "Streamlit apps"): layout and widgets here, every
+computation a call into :mod:`surrogate` or :mod:`physics`, the same functions the CLI calls
+(``railtwin whatif``, ``scan``, ``scan --db``, ``compare``, ``ingest``). Pages:
+
+- **What-if**: one operating condition of the locomotive (:mod:`surrogate.whatif`).
+- **Route scan**: a route for the whole train, and two scenarios compared
+  (:func:`surrogate.scan.scan_file`, :func:`surrogate.compare.compare_scans`).
+- **Maintenance**: the store's damage state, the grinding plan from it, field records
+  typed in or uploaded (:mod:`surrogate.maintenance`, :func:`surrogate.ingest.ingest`).
+- **Models and data**: models, training sets, retraining and calibration
+  (:mod:`surrogate.catalog`).
+
+The store is ``$RAILTWIN_DB`` (or the default SQLite file; the sidebar can name another).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import tempfile
+from pathlib import Path
+
+import altair as alt
+import numpy as np
+import pandas as pd
+import streamlit as st
+
+from physics.damage import REGIMES, SEVERITY_LEVELS, load_damage_function
+from physics.errors import InputError
+from physics.params import DATA_DIR
+from surrogate import catalog, maintenance, whatif
+from surrogate import store as stdb
+from surrogate.compare import compare_scans
+from surrogate.ingest import KINDS, ingest
+from surrogate.scan import GrindingSettings, ScanSettings, scan_file
+from surrogate.scan.report import (
+    BAND_COLOURS,
+    BAND_LABELS,
+    RAIL_COLOURS,
+    rcf_axis_limits,
+    segments_for_csv,
+    table1_bands,
+)
+
+PAGES = ("What-if", "Route scan", "Maintenance", "Models and data")
+ROUTES_DIR = DATA_DIR / "routes"
+TRAINS_DIR = DATA_DIR / "trains"
+DEFAULT_ROUTE = "demo_heavy_haul_120km.csv"
+UPLOAD = "Upload a file ..."
+#: Colours of the damage regimes by Tγ (none, RCF, wear, severe wear).
+REGIME_COLOURS = ("#bdbdbd", "#d9480f", "#4a90c2", "#1b3a6b")
+REGIME_LABELS = {"none": "none", "rcf": "RCF (crack growth)", "wear": "wear",
+                 "severe_wear": "severe wear"}
+SEVERITY_COLOURS = dict(zip(SEVERITY_LEVELS, BAND_COLOURS, strict=True))
+GRADE_LABELS = {"premium": "premium (R370CrHT)", "normal": "normal (R260)"}
+
+alt.data_transformers.disable_max_rows()
+
+
+# ================================================================================== caching
+@st.cache_resource(show_spinner="Loading the surrogate model ...")
+def get_model(path: str = ""):
+    """The surrogate (shipped default when ``path`` is empty), loaded once per process."""
+    from surrogate import load_model
+
+    return load_model(path or None)
+
+
+@st.cache_resource(show_spinner=False)
+def get_store(url: str) -> stdb.Store:
+    """The store at ``url`` (created or upgraded on first use), one engine per process."""
+    return stdb.open_store(url)
+
+
+@st.cache_data(show_spinner=False, max_entries=512)
+def cached_evaluate(cond: tuple, grade: str, model_key: str) -> whatif.WhatIfResult:
+    return whatif.evaluate(get_model(model_key), whatif.Condition(*cond), grade)
+
+
+@st.cache_data(show_spinner=False, max_entries=128)
+def cached_check(cond: tuple, grade: str, model_key: str) -> whatif.PhysicsCheck:
+    res = cached_evaluate(cond, grade, model_key)
+    return whatif.check_physics(get_model(model_key), whatif.Condition(*cond), grade,
+                                surrogate=res)
+
+
+@st.cache_data(show_spinner=False, max_entries=64)
+def cached_sweep(cond: tuple, variable: str, start: float, stop: float, steps: int, grade: str,
+                 physics: bool, model_key: str) -> whatif.Sweep:
+    return whatif.sweep(get_model(model_key), whatif.Condition(*cond), variable, start, stop,
+                        steps, grade, physics=physics)
+
+
+def _clean(message: str, folder) -> str:
+    """An error message without the temporary folder the app wrote an upload to."""
+    return str(message).replace(f"{folder}/", "").replace(str(folder), "")
+
+
+@st.cache_data(show_spinner=False, max_entries=12)
+def cached_scan(route_name: str, route_bytes: bytes, train_name: str, train_bytes: bytes,
+                settings: dict, grinding: dict, model_key: str, _progress=None):
+    """Scan a route file (written to a temporary folder under its own name): scan_file."""
+    with tempfile.TemporaryDirectory(prefix="railtwin-app-") as tmp:
+        route = Path(tmp) / route_name
+        route.write_bytes(route_bytes)
+        train = Path(tmp) / train_name
+        train.write_bytes(train_bytes)
+        try:
+            s = ScanSettings(**settings, grinding=GrindingSettings(**grinding))
+            result = scan_file(route, train_path=train, model_path=model_key or None,
+                               settings=s, on_progress=_progress)
+        except InputError as exc:
+            raise InputError(_clean(exc.reason, tmp), file=None if exc.file is None
+                             else _clean(exc.file, tmp), row=exc.row, field=exc.field) from None
+    summary = dict(result.summary)
+    summary["route"] = dict(summary["route"], file=route_name)
+    summary["train"] = dict(summary["train"], file=train_name)
+    return dataclasses.replace(result, summary=summary)
+
+
+@st.cache_data(show_spinner=False, max_entries=32)
+def cached_rail_state(url: str, fingerprint: tuple, route: str, as_of: dt.date):
+    return maintenance.rail_state(get_store(url), route, as_of)
+
+
+@st.cache_data(show_spinner=False, max_entries=32)
+def cached_stored_plan(url: str, fingerprint: tuple, scan_id: int, as_of: dt.date,
+                       traffic: float | None, horizon_mgt: float):
+    s = get_store(url)
+    meta, _ = maintenance.stored_scan_result(s, scan_id)
+    g = dict((meta.get("settings") or {}).get("grinding") or {})
+    g["horizon_mgt"] = horizon_mgt
+    g["horizon_years"] = None
+    return maintenance.plan_from_stored_scan(s, scan_id, as_of, traffic_mgt_per_year=traffic,
+                                             grinding=GrindingSettings(**g))
+
+
+# ================================================================================= helpers
+def e6(x) -> str:
+    """An RCF index per 100 MGT in the units of the paper's Table 1 (×10⁻⁶)."""
+    return "-" if x is None or not np.isfinite(x) else f"{x * 1e6:.2f}×10⁻⁶"
+
+
+def mgt_text(x) -> str:
+    return "never" if x is None or not np.isfinite(x) else f"{x:.1f} MGT"
+
+
+def show_error(exc: Exception) -> None:
+    st.error(f"{exc}", icon="⚠️")
+
+
+def shipped(folder: Path, pattern: str) -> list[str]:
+    names = sorted(p.name for p in folder.glob(pattern))
+    if DEFAULT_ROUTE in names:
+        names.remove(DEFAULT_ROUTE)
+        names.insert(0, DEFAULT_ROUTE)
+    return names
+
+
+def csv_bytes(frame: pd.DataFrame) -> bytes:
+    return segments_for_csv(frame).to_csv(index=False, float_format="%.6g").encode()
+
+
+def regime_scale():
+    return alt.Scale(domain=[REGIME_LABELS[r] for r in REGIMES], range=list(REGIME_COLOURS))
+
+
+# ============================================================================ what-if page
+def whatif_inputs():
+    """The condition's widgets; returns (Condition tuple, grade, base radius sign)."""
+    presets = whatif.friction_presets()
+    speed = st.slider("Speed [km/h]", 0.0, 120.0, 50.0, 1.0, key="wi_speed")
+    notch = st.slider("Notch [-] (negative = dynamic brake)", -8, 8, 8, key="wi_notch")
+    track = st.radio("Track", ["Tangent", "Right-hand curve", "Left-hand curve"], index=1,
+                     horizontal=True, key="wi_track")
+    radius = 0.0
+    if track != "Tangent":
+        r = st.number_input("Curve radius [m]", min_value=100.0, max_value=20000.0,
+                            value=1200.0, step=50.0, key="wi_radius")
+        radius = r if track == "Right-hand curve" else -r
+    cant = st.slider("Cant [mm]", 0.0, 200.0, 65.0, 5.0, key="wi_cant")
+    rail = st.radio("Rail friction", ["Dry", "Wet", "Custom"], horizontal=True,
+                    key="wi_friction_preset",
+                    help=f"Peak wheel-rail friction: dry {presets['dry']:g} (the paper's cap), "
+                         f"wet {presets['wet']:g} (Polach 2005, wet rail)")
+    if rail == "Custom":
+        mu = st.number_input("Friction coefficient [-]", min_value=0.05, max_value=1.0,
+                             value=0.35, step=0.01, key="wi_mu")
+    else:
+        mu = presets[rail.lower()]
+        st.caption(f"Friction coefficient {mu:g}")
+    auto = st.checkbox("Coupler force from the lead locomotive's steady balance", value=True,
+                       key="wi_coupler_auto")
+    force = None
+    if not auto:
+        force = st.slider("Coupler force FLong [kN] (+ tension)", -600.0, 600.0, 300.0, 10.0,
+                          key="wi_coupler")
+    grade = st.selectbox("Rail grade", list(GRADE_LABELS), format_func=GRADE_LABELS.get,
+                         key="wi_grade")
+    return (float(speed), int(notch), float(radius), float(cant), float(mu),
+            None if force is None else float(force)), grade
+
+
+def plan_view_chart(res: whatif.WhatIfResult) -> alt.LayerChart:
+    """The locomotive seen from above, travelling to the right: its 12 wheels by regime."""
+    w = res.wheels.copy()
+    w["y"] = np.where(w["rail"] == "left", 0.75, -0.75)
+    w["regime_label"] = w["regime"].map(REGIME_LABELS)
+    w["label"] = [f"{t:.0f} N" for t in w["tgamma_n"]]
+    w["ly"] = np.where(w["rail"] == "left", 1.25, -1.25)
+    w["x0"], w["x1"] = w["offset_m"] - 0.5, w["offset_m"] + 0.5
+    w["y0"], w["y1"] = w["y"] - 0.16, w["y"] + 0.16
+    w["rail_text"] = [f"{r} rail{' (' + h + ')' if h else ''}" for r, h
+                      in zip(w["rail"], w["high_low"], strict=True)]
+    off = whatif.wheelset_offsets_m()
+    bogies = pd.DataFrame({"x0": [min(off[:3]) - 1.2, min(off[3:]) - 1.2],
+                           "x1": [max(off[:3]) + 1.2, max(off[3:]) + 1.2]})
+    x_scale = alt.Scale(domain=[-12.5, 14.5])
+    y_scale = alt.Scale(domain=[-1.75, 1.75])
+    body = alt.Chart(pd.DataFrame({"x0": [-10.5], "x1": [10.5], "y0": [-1.05],
+                                   "y1": [1.05]})).mark_rect(
+        fill="#f4f4f4", stroke="#9e9e9e", cornerRadius=6).encode(
+        x=alt.X("x0:Q", scale=x_scale, axis=alt.Axis(title="position along the locomotive "
+                                                           "[m] (direction of travel →)",
+                                                     values=list(range(-10, 12, 2)))),
+        x2="x1:Q", y=alt.Y("y0:Q", scale=y_scale, axis=None), y2="y1:Q")
+    frames = alt.Chart(bogies).mark_rect(fill="none", stroke="#757575", strokeDash=[4, 2]
+                                         ).encode(x="x0:Q", x2="x1:Q", y=alt.datum(-0.95),
+                                                  y2=alt.datum(0.95))
+    rails = alt.Chart(pd.DataFrame({"y": [0.75, -0.75]})).mark_rule(
+        color="#616161", strokeWidth=1.5).encode(y="y:Q")
+    rail_names = alt.Chart(w.drop_duplicates("rail")).mark_text(
+        align="left", dx=4, fontSize=11, color="#424242").encode(
+        x=alt.datum(10.9), y="y:Q", text="rail_text:N")
+    wheels = alt.Chart(w).mark_rect(stroke="black", strokeWidth=0.6).encode(
+        x="x0:Q", x2="x1:Q", y="y0:Q", y2="y1:Q",
+        fill=alt.Fill("regime_label:N", scale=regime_scale(),
+                      legend=alt.Legend(title=f"regime ({res.rail_grade} rail)",
+                                        orient="bottom")),
+        tooltip=[alt.Tooltip("wheel:N", title="wheel"), alt.Tooltip("rail_text:N", title="rail"),
+                 alt.Tooltip("tgamma_n:Q", title="Tγ [N]", format=".1f"),
+                 alt.Tooltip("tgamma_std_n:Q", title="± std [N]", format=".1f"),
+                 alt.Tooltip("regime_label:N", title="regime"),
+                 alt.Tooltip("rcf_damage:Q", title="RCF index per wheel pass", format=".3e")])
+    labels = alt.Chart(w).mark_text(fontSize=11, fontWeight="bold").encode(
+        x="offset_m:Q", y="ly:Q", text="label:N")
+    arrow = alt.Chart(pd.DataFrame({"t": ["front ▶"]})).mark_text(
+        fontSize=12, color="#424242", align="left").encode(x=alt.datum(10.9), y=alt.datum(0.0),
+                                                            text="t:N")
+    return alt.layer(body, frames, rails, wheels, labels, rail_names, arrow).properties(
+        height=260, title="Plan view: Tγ per wheel [N], bogie 1 leading")
+
+
+def tgamma_bar_chart(res: whatif.WhatIfResult, check: whatif.PhysicsCheck | None):
+    """Tγ per wheel with ± 1 std error bars, regime colours and the regime limits."""
+    w = res.wheels.copy()
+    w["regime_label"] = w["regime"].map(REGIME_LABELS)
+    w["lo"] = w["tgamma_n"] - w["tgamma_std_n"]
+    w["hi"] = w["tgamma_n"] + w["tgamma_std_n"]
+    w["wheel_rail"] = [f"{x} ({'left' if x[2] == 'l' else 'right'})" for x in w["wheel"]]
+    order = list(w["wheel_rail"])
+    fn = load_damage_function(res.rail_grade)
+    limits = pd.DataFrame({"tgamma": [fn.onset_tgamma_n, fn.zero_crossing_tgamma_n,
+                                      fn.severe_wear_tgamma_n],
+                           "what": [f"RCF from {fn.onset_tgamma_n:.0f} N",
+                                    f"wear from {fn.zero_crossing_tgamma_n:.0f} N",
+                                    f"severe wear from {fn.severe_wear_tgamma_n:.0f} N"]})
+    x = alt.X("wheel_rail:N", sort=order, title="wheel (bogie, axle, side)",
+              axis=alt.Axis(labelAngle=-40))
+    bars = alt.Chart(w).mark_bar().encode(
+        x=x, y=alt.Y("tgamma_n:Q", title="Tγ [N]"),
+        fill=alt.Fill("regime_label:N", scale=regime_scale(), legend=None),
+        tooltip=[alt.Tooltip("wheel:N"), alt.Tooltip("tgamma_n:Q", title="Tγ [N]", format=".1f"),
+                 alt.Tooltip("tgamma_std_n:Q", title="± std [N]", format=".1f")])
+    err = alt.Chart(w).mark_errorbar(ticks=True, color="black").encode(
+        x=x, y=alt.Y("lo:Q", title="Tγ [N]"), y2="hi:Q")
+    rules = alt.Chart(limits).mark_rule(strokeDash=[5, 3], color="#555").encode(y="tgamma:Q")
+    rule_text = alt.Chart(limits).mark_text(align="right", dy=-6, fontSize=10,
+                                            color="#333").encode(
+        y="tgamma:Q", x=alt.value(590), text="what:N")
+    layers = [bars, err, rules, rule_text]
+    if check is not None and check.converged:
+        p = check.wheels.copy()
+        p["wheel_rail"] = order
+        p["source"] = "reference physics"
+        layers.append(alt.Chart(p).mark_point(shape="diamond", size=80, filled=True,
+                                              color="black").encode(
+            x=x, y="tgamma_physics_n:Q",
+            shape=alt.Shape("source:N", legend=alt.Legend(title=None, orient="top")),
+            tooltip=[alt.Tooltip("tgamma_physics_n:Q", title="physics Tγ [N]", format=".1f")]))
+    return alt.layer(*layers).properties(
+        height=300, width=600,
+        title="Tγ per wheel, ± 1 standard deviation of the ensemble")
+
+
+def sweep_charts(sw: whatif.Sweep):
+    """Tγ per wheel and the per-rail RCF per 100 MGT against the swept input."""
+    w = sw.wheels.copy()
+    w["wheelset"] = [f"axle {x[:2]}" for x in w["wheel"]]
+    w["rail_title"] = w["rail"] + " rail wheels"
+    w["domain"] = np.where(w["out_of_domain"], "outside", "inside")
+    x = alt.X("value:Q", title=sw.label)
+    base = alt.Chart(w).encode(x=x)
+    lines = base.mark_line(point=alt.OverlayMarkDef(size=18)).encode(
+        y=alt.Y("tgamma_n:Q", title="Tγ [N]"),
+        color=alt.Color("wheelset:N", title="wheelset (bogie, axle)",
+                        scale=alt.Scale(scheme="dark2")),
+        tooltip=["wheel:N", alt.Tooltip("value:Q", title=sw.label),
+                 alt.Tooltip("tgamma_n:Q", title="Tγ [N]", format=".1f"),
+                 alt.Tooltip("regime:N"), alt.Tooltip("domain:N", title="surrogate domain")])
+    layers = [lines]
+    if "tgamma_physics_n" in w:
+        layers.append(base.mark_point(shape="diamond", filled=True, size=30, opacity=0.8)
+                      .encode(y="tgamma_physics_n:Q", color="wheelset:N"))
+    ood = w[w["out_of_domain"]]
+    if len(ood):
+        layers.append(alt.Chart(ood).mark_point(shape="cross", size=70, color="red").encode(
+            x=x, y="tgamma_n:Q"))
+    tg = alt.layer(*layers, data=w).properties(height=260, width=330).facet(
+        column=alt.Column("rail_title:N", title=None)).properties(
+        title="Tγ per wheel (× marks a value outside the surrogate's domain; ◆ physics)")
+    r = sw.rails.copy()
+    r["rcf_e6"] = r["rcf_per_100mgt"] * 1e6
+    bottom, top = rcf_axis_limits(r["rcf_per_100mgt"], sw.rail_grade)
+    r["rcf_plot"] = r["rcf_e6"].clip(lower=bottom, upper=top)
+    rcf = alt.layer(*bands_layers(sw.rail_grade, bottom, top),
+                    alt.Chart(r).mark_line(point=True).encode(
+                        x=x, y=alt.Y("rcf_plot:Q", title="RCF index per 100 MGT [×10⁻⁶]",
+                                     scale=rcf_scale(sw.rail_grade, bottom, top)),
+                        stroke=rail_stroke(),
+                        tooltip=["rail:N", alt.Tooltip("value:Q", title=sw.label),
+                                 alt.Tooltip("rcf_e6:Q", title="RCF per 100 MGT [×10⁻⁶]",
+                                             format=".2f"), "severity:N"]))
+    if "rcf_per_100mgt_physics" in r:
+        r["rcf_phys"] = (r["rcf_per_100mgt_physics"] * 1e6).clip(lower=bottom, upper=top)
+        rcf = alt.layer(rcf, alt.Chart(r).mark_point(shape="diamond", filled=True, size=40)
+                        .encode(x=x, y="rcf_phys:Q", stroke=rail_stroke(), fill=rail_fill()))
+    rcf = rcf.properties(height=280, width=700, title="RCF per 100 MGT on each rail, as traffic "
+                                                      "of this locomotive alone")
+    return tg, rcf
+
+
+def page_whatif() -> None:
+    st.header("What-if: one operating condition of the locomotive")
+    st.caption("Tγ (the energy dissipated per metre at each wheel-rail contact) from the "
+               "surrogate for the paper's Co-Co locomotive, each wheel's damage regime and "
+               "RCF index for the chosen rail grade. Change an input: the page updates.")
+    left, right = st.columns([1, 2.3], gap="large")
+    with left:
+        cond, grade = whatif_inputs()
+    with right:
+        try:
+            res = cached_evaluate(cond, grade, "")
+        except InputError as exc:
+            show_error(exc)
+            return
+        c = res.condition
+        si = res.conditions_si
+        if res.out_of_domain:
+            st.warning(f"This condition lies outside the surrogate's training domain "
+                       f"(first: {res.out_of_domain_feature}): the values are extrapolated. "
+                       "Check them against the reference physics below.", icon="⚠️")
+        cols = st.columns(4)
+        cols[0].metric("Coupler force FLong", f"{si['coupler_force_n'] / 1e3:.0f} kN",
+                       help="the steady balance" if c.coupler_force_kn is None else "given")
+        cols[1].metric("Cant deficiency", f"{si['cant_deficiency_mm']:+.0f} mm",
+                       help="negative = cant excess (the train runs below the balance speed)")
+        for k, row in enumerate(res.rails.itertuples()):
+            hl = f" ({row.high_low})" if row.high_low else ""
+            sev = row.severity if row.rcf_per_100mgt > 0 else "none (wear)"
+            cols[2 + k].metric(f"{row.rail.capitalize()} rail{hl}",
+                               f"{row.rcf_per_100mgt * 1e6:+.2f}×10⁻⁶",
+                               delta=sev, delta_color="off",
+                               help="RCF index per 100 MGT if all traffic were this "
+                                    "locomotive at this condition, and its Table 1 class; "
+                                    f"mean Tγ of the rail's wheels {row.mean_tgamma_n:.0f} N")
+        st.altair_chart(plan_view_chart(res), width="stretch", key="wi_plan_chart")
+        check = None
+        if st.button("Check the surrogate against the reference physics", key="wi_check"):
+            st.session_state["wi_checked"] = (cond, grade)
+        if st.session_state.get("wi_checked") == (cond, grade):
+            with st.spinner("Solving the locomotive's steady state ..."):
+                check = cached_check(cond, grade, "")
+        st.altair_chart(tgamma_bar_chart(res, check), width="stretch", key="wi_bar_chart")
+        if check is not None:
+            if check.converged:
+                st.success(f"Reference physics: surrogate − physics at most "
+                           f"{check.max_abs_difference_n:.1f} N, mean "
+                           f"{check.mean_abs_difference_n:.1f} N over the 12 wheels; the "
+                           f"regime agrees on {check.regimes_agree} of 12 wheels "
+                           f"(physics {check.physics_wall_s * 1e3:.0f} ms).")
+            else:
+                st.error("The reference physics found no steady state for this condition "
+                         "(e.g. standing still, or beyond adhesion): no check possible.")
+        with st.expander("Per-wheel table"):
+            table = res.wheels.drop(columns=["bogie", "axle", "side", "offset_m"])
+            if check is not None:
+                table = table.merge(check.wheels[["wheel", "tgamma_physics_n", "difference_n",
+                                                  "regime_physics"]], on="wheel")
+            st.dataframe(table, hide_index=True, key="wi_table", column_config={
+                "tgamma_n": st.column_config.NumberColumn("Tγ [N]", format="%.1f"),
+                "tgamma_std_n": st.column_config.NumberColumn("± std [N]", format="%.1f"),
+                "rcf_damage": st.column_config.NumberColumn("RCF index per pass [-]",
+                                                            format="%.3e"),
+                "tgamma_physics_n": st.column_config.NumberColumn("physics Tγ [N]",
+                                                                  format="%.1f"),
+                "difference_n": st.column_config.NumberColumn("surrogate − physics [N]",
+                                                              format="%+.1f"),
+                "high_low": "high/low"})
+    st.divider()
+    whatif_sweep(cond, grade)
+
+
+SWEEP_DEFAULTS = {"speed_kmh": (10.0, 80.0, 29), "notch": (-8.0, 8.0, 17),
+                  "radius_m": (300.0, 3000.0, 28), "cant_mm": (0.0, 150.0, 31),
+                  "friction_coefficient": (0.15, 0.5, 15),
+                  "coupler_force_kn": (-300.0, 600.0, 31)}
+
+
+def whatif_sweep(cond: tuple, grade: str) -> None:
+    st.subheader("Sweep one input, the others as above")
+    cols = st.columns([1.4, 1, 1, 0.8, 1.6])
+    names = list(whatif.SWEEP_VARIABLES)
+    var = cols[0].selectbox("Input", names, format_func=lambda n: whatif.SWEEP_VARIABLES[n][0],
+                            key="sw_var")
+    a, b, n = SWEEP_DEFAULTS[var]
+    start = cols[1].number_input("From", value=a, key=f"sw_from_{var}")
+    stop = cols[2].number_input("To", value=b, key=f"sw_to_{var}")
+    steps = int(cols[3].number_input("Steps", min_value=2, max_value=whatif.MAX_SWEEP_STEPS,
+                                     value=n, step=1, key=f"sw_steps_{var}"))
+    phys = cols[4].checkbox("Also the reference physics (~40 ms a point)", key="sw_physics")
+    if var == "radius_m" and cond[2] < 0:
+        start, stop = -abs(start), -abs(stop)
+    try:
+        with st.spinner("Sweeping ..."):
+            sw = cached_sweep(cond, var, float(start), float(stop), steps, grade, phys, "")
+    except InputError as exc:
+        show_error(exc)
+        return
+    n_out = int(sw.rails.drop_duplicates("value")["out_of_domain"].sum())
+    if n_out:
+        st.warning(f"{n_out} of {len(sw.values)} values lie outside the surrogate's training "
+                   "domain (marked ×).", icon="⚠️")
+    tg, rcf = sweep_charts(sw)
+    st.altair_chart(tg, key="sw_tg_chart")
+    st.altair_chart(rcf, key="sw_rcf_chart")
+    st.download_button("Download the sweep (CSV, per wheel and value)",
+                       sw.wheels.to_csv(index=False, float_format="%.6g").encode(),
+                       file_name=f"sweep_{var}.csv", mime="text/csv", key="sw_download")
+
+
+# ============================================================================= scan charts
+def rcf_scale(grade, bottom, top):
+    light = table1_bands(grade)["upper"].iloc[1] * 1e6
+    return alt.Scale(type="symlog", constant=light, domain=[bottom, top], nice=False)
+
+
+def rail_stroke():
+    return alt.Stroke("rail:N", title="rail",
+                      scale=alt.Scale(domain=list(RAIL_COLOURS), range=list(RAIL_COLOURS.values())))
+
+
+def rail_fill():
+    return alt.Fill("rail:N", legend=None,
+                    scale=alt.Scale(domain=list(RAIL_COLOURS), range=list(RAIL_COLOURS.values())))
+
+
+def bands_layers(grade, bottom, top):
+    """The Table 1 bands of the grade as full-width rectangles between ``bottom`` and ``top``."""
+    b = table1_bands(grade)
+    b["lo"] = (b["lower"] * 1e6).clip(lower=bottom, upper=top)
+    b["hi"] = (b["upper"] * 1e6).clip(lower=bottom, upper=top)
+    rect = alt.Chart(b).mark_rect(opacity=1.0).encode(
+        y=alt.Y("lo:Q", scale=rcf_scale(grade, bottom, top)), y2="hi:Q",
+        fill=alt.Fill("label:N", title=f"Table 1 ({grade} rail), crack per 100 MGT",
+                      scale=alt.Scale(domain=list(BAND_LABELS), range=list(BAND_COLOURS)),
+                      legend=alt.Legend(orient="right", symbolType="square")))
+    return [rect]
+
+
+def rcf_ticks(bottom, top):
+    return [v for v in (-100, -50, -20, -10, -5, -2, -1, 0, 1, 2, 5, 10, 20, 50, 100)
+            if bottom <= v <= top]
+
+
+def route_chart(seg: pd.DataFrame, plan: pd.DataFrame | None, grade: str, *, series="rail",
+                title="", height=300):
+    """RCF per 100 MGT along the route over the Table 1 bands (symmetric log, as the scan's
+    rcf_along_route.png), grinding sites on top, the curvature below; zoom with the mouse."""
+    bottom, top = rcf_axis_limits(seg["rcf_per_100mgt"], grade)
+    d = seg[["start_m", "end_m", series, "rcf_per_100mgt", "severity", "mgt_to_heavy",
+             "high_low", "radius_m"]].copy() if series == "rail" else seg.copy()
+    d["km"] = d["start_m"] / 1e3
+    d["rcf_e6"] = d["rcf_per_100mgt"] * 1e6
+    d["rcf_plot"] = d["rcf_e6"].clip(lower=bottom)
+    d[series] = d[series].astype(str)
+    zoom = alt.selection_interval(bind="scales", encodings=["x"])
+    stroke = rail_stroke() if series == "rail" else alt.Stroke(
+        "scenario:N", title="scenario", scale=alt.Scale(range=["#1f4e9a", "#d9480f"]))
+    tips = [alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
+            alt.Tooltip(f"{series}:N"),
+            alt.Tooltip("rcf_e6:Q", title="RCF per 100 MGT [×10⁻⁶]", format=".2f")]
+    if series == "rail":
+        tips += [alt.Tooltip("severity:N"), alt.Tooltip("mgt_to_heavy:Q",
+                                                        title="MGT to heavy", format=".1f")]
+    lines = alt.Chart(d).mark_line(interpolate="step-after", strokeWidth=1.1).encode(
+        x=alt.X("km:Q", title=None, scale=alt.Scale(nice=False)),
+        y=alt.Y("rcf_plot:Q", scale=rcf_scale(grade, bottom, top),
+                axis=alt.Axis(values=rcf_ticks(bottom, top)),
+                title=["RCF index per 100 MGT [×10⁻⁶]", "(linear near 0, log beyond)"]),
+        stroke=stroke, tooltip=tips).add_params(zoom)
+    layers = [*bands_layers(grade, bottom, top), lines]
+    if plan is not None and len(plan):
+        p = plan.copy()
+        p["a"], p["b"] = p["start_m"] / 1e3, p["end_m"] / 1e3
+        p["y"] = top / 1.3
+        p["what"] = "grinding site"
+        p["due"] = [f"{x:.1f} MGT" for x in p["due_mgt"]]
+        layers.append(alt.Chart(p).mark_rule(strokeWidth=6, color="black").encode(
+            x="a:Q", x2="b:Q", y="y:Q",
+            tooltip=[alt.Tooltip("site:Q"), alt.Tooltip("rail:N"),
+                     alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
+                     alt.Tooltip("end_m:Q", title="to [m]", format=".0f"),
+                     alt.Tooltip("due:N", title="heavy RCF after")]))
+    upper = alt.layer(*layers).properties(height=height, title=title)
+    k = seg.drop_duplicates("start_m")[["start_m", "curvature_1_m"]].copy()
+    k["km"] = k["start_m"] / 1e3
+    k["k"] = k["curvature_1_m"] * 1e3
+    lim = max(float(k["k"].abs().max()) * 1.15, 0.5) if len(k) else 0.5
+    lower = alt.Chart(k).mark_area(interpolate="step-after", color="#7f7f7f").encode(
+        x=alt.X("km:Q", title="chainage [km]", scale=alt.Scale(nice=False)),
+        y=alt.Y("k:Q", title=["curvature 1000/R", "[1/km], + right-hand"],
+                scale=alt.Scale(domain=[-lim, lim])),
+        tooltip=[alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
+                 alt.Tooltip("k:Q", title="1000/R [1/km]", format=".2f")]).add_params(
+        zoom).properties(height=90)
+    return alt.vconcat(upper, lower, spacing=4).resolve_scale(x="shared")
+
+
+def segments_display(seg: pd.DataFrame) -> pd.DataFrame:
+    """The segment columns a planner reads first, RCF in units of 1e-6, never as empty."""
+    cols = ["start_m", "end_m", "rail", "high_low", "radius_m", "cant_mm", "mean_speed_kmh",
+            "tgamma_n", "rcf_per_100mgt", "severity", "mgt_to_light", "mgt_to_medium",
+            "mgt_to_heavy", "date_heavy", "initial_damage", "last_ground",
+            "locomotive_share", "tgamma_std_n", "out_of_domain_share"]
+    d = seg[[c for c in cols if c in seg.columns]].copy()
+    d.attrs = {}
+    d["rcf_per_100mgt"] = d["rcf_per_100mgt"] * 1e6
+    for c in ("mgt_to_light", "mgt_to_medium", "mgt_to_heavy"):
+        d[c] = d[c].replace(np.inf, np.nan)
+    return d
+
+
+SEGMENT_CONFIG = {
+    "start_m": st.column_config.NumberColumn("from [m]", format="%.0f"),
+    "end_m": st.column_config.NumberColumn("to [m]", format="%.0f"),
+    "high_low": "high/low",
+    "radius_m": st.column_config.NumberColumn("radius [m]", format="%.0f"),
+    "cant_mm": st.column_config.NumberColumn("cant [mm]", format="%.0f"),
+    "mean_speed_kmh": st.column_config.NumberColumn("speed [km/h]", format="%.1f"),
+    "tgamma_n": st.column_config.NumberColumn("Tγ [N]", format="%.1f"),
+    "rcf_per_100mgt": st.column_config.NumberColumn("RCF per 100 MGT [×10⁻⁶]", format="%.2f"),
+    "mgt_to_light": st.column_config.NumberColumn("MGT to light", format="%.1f",
+                                                  help="empty: never (wear)"),
+    "mgt_to_medium": st.column_config.NumberColumn("MGT to medium", format="%.1f"),
+    "mgt_to_heavy": st.column_config.NumberColumn("MGT to heavy", format="%.1f",
+                                                  help="empty: never (wear)"),
+    "date_heavy": st.column_config.DateColumn("heavy on"),
+    "initial_damage": st.column_config.NumberColumn("Miner damage today", format="%.3f"),
+    "last_ground": st.column_config.DateColumn("last ground"),
+    "locomotive_share": st.column_config.NumberColumn("locomotives' share", format="%.2f"),
+    "tgamma_std_n": st.column_config.NumberColumn("± std [N]", format="%.1f"),
+    "out_of_domain_share": st.column_config.NumberColumn("out of domain", format="%.2f"),
+}
+PLAN_CONFIG = {
+    "start_m": st.column_config.NumberColumn("from [m]", format="%.0f"),
+    "end_m": st.column_config.NumberColumn("to [m]", format="%.0f"),
+    "length_m": st.column_config.NumberColumn("length [m]", format="%.0f"),
+    "due_mgt": st.column_config.NumberColumn("heavy RCF after [MGT]", format="%.1f"),
+    "due_date": st.column_config.DateColumn("due"),
+    "last_ground": st.column_config.DateColumn("last ground"),
+    "peak_rcf_per_100mgt": st.column_config.NumberColumn("peak RCF per 100 MGT [×10⁻⁶]",
+                                                         format="%.2f"),
+    "peak_start_m": st.column_config.NumberColumn("peak at [m]", format="%.0f"),
+    "high_low": "high/low", "segments_due": "segments due",
+}
+
+
+def plan_display(plan: pd.DataFrame) -> pd.DataFrame:
+    d = plan.copy()
+    d.attrs = {}
+    if "peak_rcf_per_100mgt" in d:
+        d["peak_rcf_per_100mgt"] = d["peak_rcf_per_100mgt"] * 1e6
+    return d
+
+
+# =============================================================================== scan page
+def scenario_inputs(prefix: str, *, friction_default: int = 0) -> dict | None:
+    """One scenario's widgets; returns its parameters (None while an upload is missing)."""
+    routes = shipped(ROUTES_DIR, "*.csv")
+    trains = shipped(TRAINS_DIR, "*.toml")
+    presets = whatif.friction_presets()
+    c1, c2 = st.columns(2)
+    route = c1.selectbox("Route", [*routes, UPLOAD], key=f"{prefix}_route")
+    train = c2.selectbox("Train", [*trains, UPLOAD], key=f"{prefix}_train")
+    out = {}
+    if route == UPLOAD:
+        up = c1.file_uploader("Route CSV: chainage_m, radius_m, cant_mm, grade_pct, "
+                              "speed_limit_kmh (DESIGN.md)", type=["csv"],
+                              key=f"{prefix}_route_file")
+        if up is None:
+            return None
+        out["route"] = (up.name, up.getvalue())
+    else:
+        out["route"] = (route, (ROUTES_DIR / route).read_bytes())
+    if train == UPLOAD:
+        up = c2.file_uploader("Train TOML (data/trains/ahmad2023_4l160w.toml shows the "
+                              "format)", type=["toml"], key=f"{prefix}_train_file")
+        if up is None:
+            return None
+        out["train"] = (up.name, up.getvalue())
+    else:
+        out["train"] = (train, (TRAINS_DIR / train).read_bytes())
+    c1, c2, c3 = st.columns(3)
+    grade = c1.selectbox("Rail grade", list(GRADE_LABELS), format_func=GRADE_LABELS.get,
+                         key=f"{prefix}_grade")
+    options = ["route file (0.44 where none)", f"dry {presets['dry']:g}",
+               f"wet {presets['wet']:g}", "custom"]
+    fr = c2.selectbox("Friction", options, index=friction_default, key=f"{prefix}_friction")
+    mu = None
+    if fr == "custom":
+        mu = c2.number_input("Friction coefficient [-]", 0.05, 1.0, 0.35, 0.01,
+                             key=f"{prefix}_mu")
+    elif fr != options[0]:
+        mu = presets["dry" if fr.startswith("dry") else "wet"]
+    direction = c3.radio("Direction", ["forward", "reverse"], horizontal=True,
+                         key=f"{prefix}_direction",
+                         help="reverse: the train runs from the far end")
+    c1, c2, c3 = st.columns(3)
+    traffic = c1.number_input("Traffic [MGT/year] (for dates)", min_value=0.0, value=0.0,
+                              step=5.0, key=f"{prefix}_traffic",
+                              help="0: no dates, only MGT")
+    horizon = c2.number_input("Grinding plan horizon [MGT]", min_value=1.0, value=50.0,
+                              step=5.0, key=f"{prefix}_horizon")
+    wagon = c3.number_input("Wagon damage / locomotive's", min_value=0.05, max_value=1.0,
+                            value=0.9, step=0.05, key=f"{prefix}_wagon",
+                            help="until a wagon model exists, a wagon wheel does this "
+                                 "fraction of the lead locomotive's damage (the paper: 0.9)")
+    out["settings"] = {"rail_grade": grade, "friction_coefficient": mu, "direction": direction,
+                       "traffic_mgt_per_year": traffic if traffic > 0 else None,
+                       "wagon_fraction": float(wagon)}
+    out["grinding"] = {"horizon_mgt": float(horizon)}
+    return out
+
+
+def run_scenario(params: dict, label: str):
+    """The scan of a scenario (cached), with a progress bar while it runs."""
+    bar = st.progress(0.0, text=f"Scanning {label}: the whole train over the route (LTS) ...")
+
+    def progress(done, total):
+        bar.progress(min(float(done) / float(total or 1.0), 1.0),
+                     text=f"Scanning {label} ... {100 * float(done) / float(total or 1):.0f} %")
+
+    try:
+        return cached_scan(params["route"][0], params["route"][1], params["train"][0],
+                           params["train"][1], params["settings"], params["grinding"], "",
+                           _progress=progress)
+    finally:
+        bar.empty()
+
+
+def scan_warnings(summary: dict) -> None:
+    model = summary.get("model") or {}
+    if model.get("stale"):
+        st.warning("The surrogate was trained on an older version of the physics "
+                   f"({model.get('physics_version')}; now {model.get('current_physics_version')}):"
+                   " retrain it (`railtwin train`, or `railtwin retrain`) before relying on "
+                   "small differences.", icon="⚠️")
+    ood = summary.get("out_of_domain") or {}
+    if ood.get("segments"):
+        st.info(f"{ood['segments']} segment(s) ({100 * ood['share']:.1f} % of the samples) "
+                "lie outside the surrogate's training domain: their values are extrapolated "
+                "(column 'out of domain').")
+
+
+def show_scan(result, key: str) -> None:
+    seg, plan, summ = result.segments, result.grinding_plan, result.summary
+    grade = summ["accounting"]["rail_grade"]
+    scan_warnings(summ)
+    tot = summ["totals"]
+    cols = st.columns(5)
+    cols[0].metric("Route", f"{summ['route']['length_km']:.1f} km",
+                   help=f"{summ['segments']} segments of 40 m, both rails")
+    for k, rail in enumerate(("left", "right")):
+        if rail in tot:
+            t = tot[rail]
+            cols[1 + k].metric(f"Peak RCF, {rail} rail", e6(t["peak_rcf_per_100mgt"]),
+                               delta=f"at {t['peak_start_m'] / 1e3:.2f} km",
+                               delta_color="off", help="RCF index per 100 MGT")
+    heavy = [t["min_mgt_to_heavy"] for t in tot.values() if t["min_mgt_to_heavy"] is not None]
+    cols[3].metric("First heavy RCF", mgt_text(min(heavy)) if heavy else "never",
+                   help="least traffic until a segment reaches heavy RCF (3 mm crack)")
+    g = summ["grinding"]
+    cols[4].metric("Grinding plan", f"{g['sites']} site(s)",
+                   delta=f"{g['length_m'] / 1e3:.2f} km within {g['horizon_mgt']:g} MGT",
+                   delta_color="off")
+    st.altair_chart(route_chart(seg, plan, grade,
+                                title=f"{summ['route'].get('file', summ['route']['name'])}: "
+                                      f"{summ['train']['name']} "
+                                      f"({summ['train']['vehicles']} vehicles), {grade} rail"),
+                    width="stretch", key=f"{key}_chart")
+    st.caption("Drag to pan, scroll to zoom the chainage. Bands: the paper's Table 1 classes "
+               "by the crack depth reached per 100 MGT; below 0: wear dominates.")
+    st.subheader("Segments")
+    sev = st.multiselect("Show severity", list(SEVERITY_LEVELS),
+                         default=["medium", "heavy", "severe"], key=f"{key}_severity")
+    shown = seg[seg["severity"].astype(str).isin(sev)]
+    st.caption(f"{len(shown)} of {len(seg)} rail segments shown; the download has all "
+               "segments and columns (the scan's segments.csv).")
+    st.dataframe(segments_display(shown), hide_index=True, column_config=SEGMENT_CONFIG,
+                 height=300, key=f"{key}_segments")
+    name = Path(str(summ["route"].get("file", "route"))).stem
+    st.download_button("Download segments (CSV)", csv_bytes(seg),
+                       file_name=f"{name}_segments.csv", mime="text/csv",
+                       key=f"{key}_download_segments")
+    st.subheader("Grinding plan")
+    if len(plan):
+        st.dataframe(plan_display(plan), hide_index=True, column_config=PLAN_CONFIG,
+                     key=f"{key}_plan")
+        st.download_button("Download the grinding plan (CSV)", csv_bytes(plan),
+                           file_name=f"{name}_grinding_plan.csv", mime="text/csv",
+                           key=f"{key}_download_plan")
+    else:
+        st.info(f"No segment reaches heavy RCF within {g['horizon_mgt']:g} MGT: no grinding "
+                "site in the plan.")
+
+
+def page_scan() -> None:
+    st.header("Route scan: RCF damage along the route for the whole train")
+    mode = st.radio("View", ["Scan a route", "Compare two scenarios"], horizontal=True,
+                    key="scan_mode", label_visibility="collapsed")
+    if mode == "Scan a route":
+        page_scan_one()
+    else:
+        page_compare()
+
+
+def page_scan_one() -> None:
+    with st.container(border=True):
+        params = scenario_inputs("scan")
+        run = st.button("Run scan", type="primary", key="scan_run", disabled=params is None)
+    if params is None:
+        st.info("Upload the file to scan, or choose a shipped one.")
+        return
+    if run or "scan_params" not in st.session_state:
+        st.session_state["scan_params"] = params
+    shown = st.session_state["scan_params"]
+    if shown != params:
+        st.info("The inputs changed: press **Run scan** to scan them (the results below are "
+                "of the previous inputs).")
+    try:
+        result = run_scenario(shown, shown["route"][0])
+    except InputError as exc:
+        show_error(exc)
+        return
+    show_scan(result, "scan")
+
+
+def page_compare() -> None:
+    st.caption("Two scenarios of the same route, e.g. dry against wet rail, premium against "
+               "normal rail, another train, or a route file with other speed limits.")
+    cols = st.columns(2, gap="large")
+    params, labels = [], []
+    for col, prefix, label, fr in ((cols[0], "cmpA", "dry", 1), (cols[1], "cmpB", "wet", 2)):
+        with col, st.container(border=True):
+            labels.append(st.text_input("Scenario name", value=label, key=f"{prefix}_label"))
+            params.append(scenario_inputs(prefix, friction_default=fr))
+    go = st.button("Compare the scenarios", type="primary", key="cmp_run",
+                   disabled=any(p is None for p in params))
+    if go:
+        st.session_state["cmp_params"] = (params, labels)
+    if "cmp_params" not in st.session_state:
+        st.info("Choose two scenarios and press **Compare the scenarios**. A scan takes about "
+                "10 s the first time; results are kept for the session.")
+        return
+    (pa, pb), (la, lb) = st.session_state["cmp_params"]
+    try:
+        ra, rb = run_scenario(pa, la), run_scenario(pb, lb)
+        cmp_ = compare_scans(ra, rb, labels=(la, lb))
+    except InputError as exc:
+        show_error(exc)
+        return
+    show_comparison(cmp_, ra)
+
+
+def show_comparison(cmp_, ra) -> None:
+    la, lb = cmp_.labels
+    grade = ra.summary["accounting"]["rail_grade"]
+    if cmp_.differences:
+        st.markdown("**What differs:** " + "; ".join(
+            f"{d['setting'].replace('_', ' ')}: {d['a']} → {d['b']}" for d in cmp_.differences))
+    else:
+        st.info("The two scenarios have the same settings.")
+    r = cmp_.rails.copy()
+    r["rail · scenario"] = r["rail"] + " · " + r["scenario"]
+    r["peak_rcf_per_100mgt"] = r["peak_rcf_per_100mgt"] * 1e6
+    r["heavy or severe"] = r["segments_heavy"] + r["segments_severe"]
+    show = r.set_index("rail · scenario")[[
+        "segments_light", "segments_medium", "segments_heavy", "segments_severe",
+        "heavy or severe", "peak_rcf_per_100mgt", "min_mgt_to_heavy", "grinding_sites",
+        "grinding_km"]].rename(columns={
+            "segments_light": "light", "segments_medium": "medium", "segments_heavy": "heavy",
+            "segments_severe": "severe", "peak_rcf_per_100mgt": "peak RCF [×10⁻⁶ per 100 MGT]",
+            "min_mgt_to_heavy": "first heavy [MGT]", "grinding_sites": "grinding sites",
+            "grinding_km": "grinding [km]"})
+    st.dataframe(show.T.style.format(precision=2), key="cmp_rails")
+    seg = cmp_.segments
+    worse = int((seg["severity_change"] > 0).sum())
+    better = int((seg["severity_change"] < 0).sum())
+    st.markdown(f"**{lb} against {la}:** {worse} rail segment(s) in a worse Table 1 class, "
+                f"{better} in a better one, of {len(seg)}.")
+    rail = st.radio("Rail", ["left", "right"], horizontal=True, key="cmp_rail")
+    f = seg[seg["rail"] == rail]
+    long = pd.concat([
+        pd.DataFrame({"start_m": f["start_m"], "end_m": f["end_m"], "scenario": la,
+                      "rcf_per_100mgt": f["rcf_per_100mgt_a"],
+                      "curvature_1_m": f["curvature_1_m"]}),
+        pd.DataFrame({"start_m": f["start_m"], "end_m": f["end_m"], "scenario": lb,
+                      "rcf_per_100mgt": f["rcf_per_100mgt_b"],
+                      "curvature_1_m": f["curvature_1_m"]})])
+    st.altair_chart(route_chart(long, None, grade, series="scenario",
+                                title=f"{rail} rail: RCF per 100 MGT, {la} and {lb}"),
+                    width="stretch", key="cmp_chart")
+    d = f[["start_m", "rcf_per_100mgt_diff"]].copy()
+    d["km"] = d["start_m"] / 1e3
+    d["diff"] = d["rcf_per_100mgt_diff"] * 1e6
+    d["sign"] = np.where(d["diff"] > 0, f"more RCF in {lb}", f"less RCF in {lb}")
+    diff_chart = alt.Chart(d).mark_bar().encode(
+        x=alt.X("km:Q", title="chainage [km]", scale=alt.Scale(nice=False)),
+        y=alt.Y("diff:Q", title=f"{lb} − {la} [×10⁻⁶ per 100 MGT]"),
+        color=alt.Color("sign:N", title=None,
+                        scale=alt.Scale(domain=[f"more RCF in {lb}", f"less RCF in {lb}"],
+                                        range=["#c62828", "#2e7d32"])),
+        tooltip=[alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
+                 alt.Tooltip("diff:Q", title="difference [×10⁻⁶]", format=".2f")]
+    ).properties(height=180, title=f"Difference on the {rail} rail").interactive(
+        bind_y=False)
+    st.altair_chart(diff_chart, width="stretch", key="cmp_diff_chart")
+    changed = seg[seg["severity_change"] != 0].copy()
+    with st.expander(f"Segments whose Table 1 class changes ({len(changed)})"):
+        changed["rcf_a"] = changed["rcf_per_100mgt_a"] * 1e6
+        changed["rcf_b"] = changed["rcf_per_100mgt_b"] * 1e6
+        st.dataframe(changed[["start_m", "end_m", "rail", "high_low", "severity_a", "severity_b",
+                              "rcf_a", "rcf_b", "mgt_to_heavy_a", "mgt_to_heavy_b"]]
+                     .replace(np.inf, np.nan), hide_index=True, key="cmp_changed",
+                     column_config={
+                         "start_m": st.column_config.NumberColumn("from [m]", format="%.0f"),
+                         "end_m": st.column_config.NumberColumn("to [m]", format="%.0f"),
+                         "severity_a": f"class {la}", "severity_b": f"class {lb}",
+                         "rcf_a": st.column_config.NumberColumn(f"RCF {la} [×10⁻⁶]",
+                                                                format="%.2f"),
+                         "rcf_b": st.column_config.NumberColumn(f"RCF {lb} [×10⁻⁶]",
+                                                                format="%.2f"),
+                         "mgt_to_heavy_a": st.column_config.NumberColumn(
+                             f"MGT to heavy {la}", format="%.1f"),
+                         "mgt_to_heavy_b": st.column_config.NumberColumn(
+                             f"MGT to heavy {lb}", format="%.1f")})
+    st.download_button("Download the comparison (CSV, every segment)",
+                       cmp_.segments.to_csv(index=False, float_format="%.6g").encode(),
+                       file_name="comparison.csv", mime="text/csv", key="cmp_download")
+    cols = st.columns(2)
+    for col, tag, label in ((cols[0], "a", la), (cols[1], "b", lb)):
+        plan = cmp_.plans[tag]
+        col.markdown(f"**Grinding plan, {label}**: {len(plan)} site(s), "
+                     f"{plan['length_m'].sum() / 1e3 if len(plan) else 0:.2f} km")
+        if len(plan):
+            col.dataframe(plan_display(plan)[["site", "rail", "start_m", "end_m", "due_mgt",
+                                              "peak_rcf_per_100mgt"]],
+                          hide_index=True, column_config=PLAN_CONFIG, key=f"cmp_plan_{tag}")
+
+
+# ======================================================================== maintenance page
+def store_or_error():
+    url = st.session_state.get("db_url") or stdb.resolve_db_url(None)
+    try:
+        return url, get_store(url)
+    except InputError as exc:
+        show_error(exc)
+        return url, None
+
+
+def state_chart(state: pd.DataFrame, inspections: pd.DataFrame, grade: str):
+    """Crack depth along the route per rail over the Table 1 depth bands, and inspections."""
+    d = state.copy()
+    d["km"] = d["start_m"] / 1e3
+    top = max(4.0, float(d["crack_depth_mm"].max()) * 1.1 if len(d) else 4.0)
+    bands = pd.DataFrame({"lo": [0.0, 0.5, 1.0, 3.0], "hi": [0.5, 1.0, 3.0, top],
+                          "label": list(BAND_LABELS[1:])})
+    rect = alt.Chart(bands).mark_rect().encode(
+        y=alt.Y("lo:Q", scale=alt.Scale(type="symlog", constant=0.5, domain=[0, top],
+                                        nice=False)), y2="hi:Q",
+        fill=alt.Fill("label:N", title="Table 1 class (crack depth)",
+                      scale=alt.Scale(domain=list(BAND_LABELS[1:]),
+                                      range=list(BAND_COLOURS[1:]))))
+    zoom = alt.selection_interval(bind="scales", encodings=["x"])
+    lines = alt.Chart(d).mark_line(interpolate="step-after", strokeWidth=1.1).encode(
+        x=alt.X("km:Q", title="chainage [km]", scale=alt.Scale(nice=False)),
+        y=alt.Y("crack_depth_mm:Q", title=["predicted crack depth [mm]", "(2 mm × Miner sum)"],
+                scale=alt.Scale(type="symlog", constant=0.5, domain=[0, top], nice=False),
+                axis=alt.Axis(values=[0, 0.5, 1, 2, 3, 5, 10, 20])),
+        stroke=rail_stroke(),
+        tooltip=[alt.Tooltip("start_m:Q", title="from [m]", format=".0f"), "rail:N",
+                 alt.Tooltip("crack_depth_mm:Q", title="depth [mm]", format=".2f"),
+                 alt.Tooltip("state_severity:N", title="class"),
+                 alt.Tooltip("last_ground:T", title="last ground")]).add_params(zoom)
+    layers = [rect, lines]
+    if len(inspections):
+        i = inspections.copy()
+        i["km"] = i["chainage_m"] / 1e3
+        depth = i["crack_depth_m"].astype(float) * 1e3 if "crack_depth_m" in i else np.nan
+        rep = {"none": 0.0, "light": 0.25, "medium": 0.75, "heavy": 2.0, "severe": top * 0.9}
+        i["depth_mm"] = np.where(np.isfinite(depth), depth, i["severity"].map(rep))
+        i["what"] = "inspection"
+        layers.append(alt.Chart(i).mark_point(shape="triangle-up", filled=True, size=45,
+                                              opacity=0.85).encode(
+            x="km:Q", y="depth_mm:Q", fill=rail_fill(),
+            shape=alt.Shape("what:N", legend=alt.Legend(title=None)),
+            tooltip=[alt.Tooltip("date:T"), alt.Tooltip("chainage_m:Q", title="at [m]"),
+                     "rail:N", "method:N", "severity:N",
+                     alt.Tooltip("depth_mm:Q", title="depth [mm] (class middle if none)",
+                                 format=".2f")]))
+    return alt.layer(*layers).properties(height=300, title=f"Damage state ({grade} rail) "
+                                                           "and inspections")
+
+
+def page_maintenance() -> None:
+    st.header("Maintenance: the damage state from the store, grinding, field records")
+    url, store = store_or_error()
+    if store is None:
+        return
+    st.caption(f"Store: `{stdb.display_url(url)}` (set `RAILTWIN_DB` or the sidebar to use "
+               "another).")
+    fp = catalog.store_fingerprint(store)
+    routes = sorted(set(stdb.list_routes(store)["name"]))
+    if not routes:
+        st.info("The store holds no field records yet. Add grinding records and inspections "
+                "below, or load the SYNTHETIC worked example (`data/field/README.md`):\n\n"
+                "```\nrailtwin ingest traffic data/field/traffic_trains.csv "
+                "data/field/traffic_other_mgt.csv --route "
+                "data/routes/demo_heavy_haul_120km.csv\nrailtwin ingest grinding "
+                "data/field/grinding.csv\nrailtwin ingest inspections "
+                "data/field/inspections.csv\n```")
+    else:
+        c1, c2 = st.columns([2, 1])
+        route = c1.selectbox("Route", routes, key="mt_route")
+        as_of = c2.date_input("State as of", value=dt.date.today(), key="mt_as_of")
+        maintenance_state(url, store, fp, route, as_of)
+    st.divider()
+    records_section(url, store, routes)
+
+
+def _rescan(store, route: str, as_of: dt.date) -> None:
+    """Scan a stored route from the state as of ``as_of`` and save it (scan --db)."""
+    versions = stdb.list_routes(store)
+    vid = int(versions[versions["name"] == route]["version_id"].iloc[-1])
+    bar = st.progress(0.0, text=f"Scanning {route} from the state as of {as_of} ...")
+    with tempfile.TemporaryDirectory(prefix="railtwin-app-") as tmp:
+        path = Path(tmp) / f"{route}.csv"
+        path.write_text(stdb.route_content(store, vid))
+        try:
+            run = maintenance.scan_with_store(
+                path, store, settings=ScanSettings(as_of=as_of),
+                on_progress=lambda d, t: bar.progress(min(d / (t or 1), 1.0)))
+        except InputError as exc:
+            bar.empty()
+            show_error(InputError(_clean(exc.reason, tmp), field=exc.field))
+            return
+    bar.empty()
+    st.success(f"Scan {run.scan_id} of {route} saved in the store (from the state as of "
+               f"{as_of}).")
+
+
+def maintenance_state(url, store, fp, route: str, as_of: dt.date) -> None:
+    scans = stdb.list_scans(store, route=route)
+    rescan = st.button("Scan this route from the state as of this date and save it",
+                       key="mt_rescan",
+                       help="railtwin scan ROUTE --db: the shipped train and model, the "
+                            "store's damage state; takes about 10 s")
+    if rescan:
+        _rescan(store, route, as_of)
+        fp = catalog.store_fingerprint(store)
+        scans = stdb.list_scans(store, route=route)
+    if scans.empty:
+        st.info(f"No scan of {route} in the store yet: the damage state needs the damage "
+                "per train pass of a scan. Press the button above (or run `railtwin scan "
+                f"{route}.csv --db`).")
+        return
+    try:
+        state = cached_rail_state(url, fp, route, as_of)
+    except InputError as exc:
+        show_error(exc)
+        return
+    grade = state.attrs.get("rail_grade", "premium")
+    sid = int(state.attrs["scan_id"])
+    insp = stdb.records(store, "inspections", route)
+    insp = insp[[d <= as_of for d in insp["date"]]] if len(insp) else insp
+    counts = state["state_severity"].value_counts()
+    cols = st.columns(5)
+    for k, s in enumerate(("light", "medium", "heavy", "severe")):
+        cols[k].metric(f"Segments {s}", int(counts.get(s, 0)),
+                       help=f"rail segments whose predicted crack is {BAND_LABELS[k + 1]}")
+    lg = pd.to_datetime(state["last_ground"]).max()
+    cols[4].metric("Last grinding", "none" if pd.isna(lg) else lg.date().isoformat())
+    st.altair_chart(state_chart(state, insp, grade), width="stretch", key="mt_state_chart")
+    st.caption(f"From scan {sid} (its damage per train pass) and the traffic and grinding "
+               f"records up to {as_of}; grinding resets the damage over the ground extent "
+               "(the paper, section 7). Triangles: inspections up to that date.")
+    st.subheader("Grinding plan from this state")
+    c1, c2 = st.columns(2)
+    horizon = c1.number_input("Horizon [MGT]", min_value=1.0, value=50.0, step=5.0,
+                              key="mt_horizon")
+    traffic = c2.number_input("Traffic [MGT/year] (0: the recorded traffic of the last year)",
+                              min_value=0.0, value=0.0, step=5.0, key="mt_traffic")
+    try:
+        run = cached_stored_plan(url, fp, sid, as_of, traffic if traffic > 0 else None,
+                                 float(horizon))
+    except InputError as exc:
+        show_error(exc)
+        return
+    t = run.result.summary["settings"]["traffic_mgt_per_year"]
+    src = {"records": "the recorded traffic", "given": "the given traffic"}.get(
+        run.traffic_source, "")
+    plan = run.result.grinding_plan
+    st.markdown(f"**{len(plan)} site(s), {plan['length_m'].sum() / 1e3 if len(plan) else 0:.2f}"
+                f" km** reach heavy RCF within {horizon:g} MGT"
+                + (f"; dates from {src}, {t:.1f} MGT/year." if t else
+                   " (no traffic recorded: no dates)."))
+    if len(plan):
+        st.dataframe(plan_display(plan), hide_index=True, column_config=PLAN_CONFIG,
+                     key="mt_plan")
+        st.download_button("Download the grinding plan (CSV)", csv_bytes(plan),
+                           file_name=f"{route}_grinding_plan_{as_of}.csv", mime="text/csv",
+                           key="mt_download_plan")
+
+
+def _ingest_file(store, kind: str, name: str, data: bytes, route_file=None) -> None:
+    """Write an upload (or a typed record) to a temporary file and ingest it: the same
+    validation and transaction as ``railtwin ingest``; the error is shown inline."""
+    with tempfile.TemporaryDirectory(prefix="railtwin-upload-") as tmp:
+        path = Path(tmp) / Path(name).name
+        path.write_bytes(data)
+        rpath = None
+        if route_file is not None:
+            rpath = Path(tmp) / Path(route_file[0]).name
+            rpath.write_bytes(route_file[1])
+        try:
+            r = ingest(kind, path, store=store, route_file=rpath)
+        except InputError as exc:
+            st.error(f"Nothing stored. {_clean(str(exc), tmp)}", icon="⚠️")
+            return
+    st.success(f"{Path(name).name}: {r.n_records} record(s), {r.n_new} new, "
+               f"{r.n_existing} already stored.")
+
+
+def records_section(url, store, routes) -> None:
+    st.subheader("Field records")
+    tabs = st.tabs(["Grinding record", "Inspection", "Upload a file", "Ingested files"])
+    today = dt.date.today()
+    with tabs[0]:
+        if not routes:
+            st.info("Upload a file naming the route first (with its route file).")
+        else:
+            with st.form("mt_grinding_form", clear_on_submit=False):
+                c = st.columns(3)
+                rec = {"date": c[0].date_input("Date", value=today, key="gr_date"),
+                       "route": c[1].selectbox("Route", routes, key="gr_route"),
+                       "rail": c[2].selectbox("Rail", ["both", "left", "right"], key="gr_rail")}
+                c = st.columns(3)
+                rec["start_m"] = c[0].number_input("From [m]", value=0.0, step=10.0,
+                                                   key="gr_start")
+                rec["end_m"] = c[1].number_input("To [m]", value=200.0, step=10.0, key="gr_end")
+                rec["metal_removed_mm"] = c[2].number_input("Metal removed [mm]", value=0.2,
+                                                            step=0.05, format="%.2f",
+                                                            key="gr_metal")
+                if st.form_submit_button("Store the grinding record", key="gr_submit"):
+                    _ingest_file(store, "grinding", f"grinding_form_{rec['date']}.csv",
+                                 maintenance.form_record_csv("grinding", rec).encode())
+    with tabs[1]:
+        if not routes:
+            st.info("Upload a file naming the route first (with its route file).")
+        else:
+            with st.form("mt_inspection_form"):
+                c = st.columns(3)
+                rec = {"date": c[0].date_input("Date", value=today, key="in_date"),
+                       "route": c[1].selectbox("Route", routes, key="in_route"),
+                       "rail": c[2].selectbox("Rail", ["left", "right"], key="in_rail")}
+                c = st.columns(4)
+                rec["chainage_m"] = c[0].number_input("At [m]", value=0.0, step=10.0,
+                                                      key="in_chainage")
+                rec["method"] = c[1].text_input("Method", value="visual", key="in_method")
+                rec["severity"] = c[2].selectbox("Severity", ["", *SEVERITY_LEVELS],
+                                                 key="in_severity",
+                                                 help="Table 1 class; or a crack depth")
+                depth = c[3].number_input("Crack depth [mm] (0: not measured)", value=0.0,
+                                          min_value=0.0, step=0.1, key="in_depth")
+                rec["crack_depth_mm"] = depth if depth > 0 else None
+                if st.form_submit_button("Store the inspection", key="in_submit"):
+                    _ingest_file(store, "inspections", f"inspection_form_{rec['date']}.csv",
+                                 maintenance.form_record_csv("inspections", rec).encode())
+    with tabs[2]:
+        st.caption("A CSV in the formats of `data/field/README.md` (`railtwin ingest KIND "
+                   "FILE`): validated whole; a bad row stores nothing of the file.")
+        c = st.columns([1, 2, 2])
+        kind = c[0].selectbox("Kind", list(KINDS), key="up_kind")
+        up = c[1].file_uploader("Records (CSV)", type=["csv"], key="up_file")
+        rf = c[2].file_uploader("Route file, if the records name a route not yet stored",
+                                type=["csv"], key="up_route_file")
+        if st.button("Ingest", key="up_ingest", disabled=up is None):
+            _ingest_file(store, kind, up.name, up.getvalue(),
+                         None if rf is None else (rf.name, rf.getvalue()))
+    with tabs[3]:
+        log = stdb.list_ingests(store)
+        if log.empty:
+            st.info("Nothing ingested yet.")
+        else:
+            st.dataframe(log.iloc[::-1].drop(columns=["file_hash"]), hide_index=True,
+                         key="mt_ingests", column_config={
+                             "n_records": "records", "n_new": "new",
+                             "ingested_utc": st.column_config.DatetimeColumn(
+                                 "ingested (UTC)", format="YYYY-MM-DD HH:mm")})
+
+
+# ========================================================================= models and data
+def page_models() -> None:
+    st.header("Models and data")
+    url, store = store_or_error()
+    files = catalog.model_files()
+    st.subheader("Served model")
+    served = stdb.served_model(store) if store is not None else None
+    if served is None:
+        st.info("No model is registered as served in the store yet: the app and the scan "
+                "use the shipped model `models/tgamma_ensemble` (below). `railtwin retrain` "
+                "registers candidates and promotes one only when it passes its gate.")
+    else:
+        h = catalog.headline_metrics(served["metrics"])
+        cols = st.columns(4)
+        cols[0].metric("Version", served["version"])
+        cols[1].metric("Worst R²", f"{h['worst_r2']:.4f}")
+        cols[2].metric("Worst MAE", f"{h['worst_mae_n']:.2f} N")
+        cols[3].metric("Promoted", str(served["promoted_utc"])[:16],
+                       help=served.get("promoted_reason") or "")
+    st.subheader("Model files (models/)")
+    if files.empty:
+        st.warning("No model file under models/: train one with `railtwin train`.")
+    else:
+        for row in files.itertuples():
+            if row.stale:
+                st.warning(f"{row.name} was trained on physics {row.physics_version}; the "
+                           "physics has changed since: retrain it before relying on small "
+                           "differences.", icon="⚠️")
+        st.dataframe(files.drop(columns=["path"]), hide_index=True, key="md_files",
+                     column_config={
+                         "worst_r2": st.column_config.NumberColumn("worst R²", format="%.4f"),
+                         "worst_mae_n": st.column_config.NumberColumn("worst MAE [N]",
+                                                                      format="%.2f"),
+                         "regime_agreement": st.column_config.NumberColumn(
+                             "regime agreement", format="%.3f"),
+                         "n_rows": "training rows", "n_members": "members"})
+        with st.expander("Metrics per wheel and the training domain of the shipped model"):
+            d = catalog.model_detail()
+            c1, c2 = st.columns(2)
+            c1.dataframe(d["per_output"], hide_index=True, key="md_per_output",
+                         column_config={
+                             "r2": st.column_config.NumberColumn("R²", format="%.4f"),
+                             "mae_n": st.column_config.NumberColumn("MAE [N]", format="%.2f"),
+                             "max_error_n": st.column_config.NumberColumn("max error [N]",
+                                                                          format="%.1f")})
+            c2.dataframe(d["bounds"], hide_index=True, key="md_bounds",
+                         column_config={"low": st.column_config.NumberColumn(format="%.4g"),
+                                        "high": st.column_config.NumberColumn(format="%.4g")})
+            c2.caption("Bounds of the training domain, SI (m/s, 1/m, m, N); a condition "
+                       "outside any is flagged out of domain.")
+    if store is None:
+        return
+    st.subheader("Registry (the store)")
+    reg = catalog.registry(store)
+    if reg.empty:
+        st.info("The registry is empty: no model version has been registered. "
+                "`railtwin retrain` registers each candidate with its metrics.")
+    else:
+        reg = reg.assign(metrics=[catalog.as_text(m) for m in reg["metrics"]])
+        st.dataframe(reg.drop(columns=["path", "file_hash"]), hide_index=True,
+                     key="md_registry")
+    st.subheader("Training sets")
+    st.dataframe(catalog.training_sets(store), hide_index=True, key="md_training")
+    st.subheader("Retraining runs and gate decisions")
+    runs = catalog.retrain_runs(store)
+    if runs.empty:
+        st.info("No retraining run recorded yet. `railtwin retrain` records each run, its "
+                "candidate, and the gate's decision (promote or keep) with both models' "
+                "metrics here.")
+    else:
+        st.dataframe(runs, hide_index=True, key="md_runs")
+        gates = catalog.gate_decisions(store, runs["id"])
+        gates = gates.assign(candidate_metrics=[catalog.as_text(m) for m in
+                                                gates["candidate_metrics"]],
+                             served_metrics=[catalog.as_text(m) for m in
+                                             gates["served_metrics"]])
+        st.dataframe(gates, hide_index=True, key="md_gates")
+    st.subheader("Damage calibration")
+    cal = catalog.calibration_in_use(store)
+    if cal.empty:
+        st.info("No damage calibration in use: the scan's damage comes from the published "
+                "damage functions, uncalibrated. `railtwin retrain` fits one to the "
+                "inspections and keeps it only if it predicts held-out inspections better.")
+    else:
+        st.dataframe(cal.assign(**{c: [catalog.as_text(v) for v in cal[c]] for c in
+                                   ("parameters", "uncertainty", "cv_metrics")}),
+                     hide_index=True, key="md_calibration")
+
+
+# ===================================================================================== main
+def main() -> None:
+    st.set_page_config(page_title="railtwin", page_icon="🛤️", layout="wide")
+    with st.sidebar:
+        st.title("railtwin")
+        st.caption("Digital twin of rail surface damage (RCF, wear) on heavy-haul routes, "
+                   "after Ahmad et al. (2023), VSD, doi:10.1080/00423114.2023.2237620.")
+        page = st.radio("Page", PAGES, key="page")
+        st.text_input("Store (database URL or SQLite file)",
+                      value=stdb.resolve_db_url(None), key="db_url",
+                      help="default: $RAILTWIN_DB, else the default SQLite file")
+    {"What-if": page_whatif, "Route scan": page_scan, "Maintenance": page_maintenance,
+     "Models and data": page_models}[page]()
+
+
+main()
