@@ -191,8 +191,9 @@ def whatif_inputs():
     else:
         mu = presets[rail.lower()]
         st.caption(f"Friction coefficient {mu:g}")
-    auto = st.checkbox("Coupler force from the lead locomotive's steady balance", value=True,
-                       key="wi_coupler_auto")
+    auto = st.checkbox("FLong from the steady balance", value=True, key="wi_coupler_auto",
+                       help="the coupler force of a lead locomotive at steady speed on level "
+                            "track; untick to set it")
     force = None
     if not auto:
         force = st.slider("Coupler force FLong [kN] (+ tension)", -600.0, 600.0, 300.0, 10.0,
@@ -236,9 +237,7 @@ def plan_view_chart(res: whatif.WhatIfResult) -> alt.LayerChart:
         x=alt.datum(10.9), y="y:Q", text="rail_text:N")
     wheels = alt.Chart(w).mark_rect(stroke="black", strokeWidth=0.6).encode(
         x="x0:Q", x2="x1:Q", y="y0:Q", y2="y1:Q",
-        fill=alt.Fill("regime_label:N", scale=regime_scale(),
-                      legend=alt.Legend(title=f"regime ({res.rail_grade} rail)",
-                                        orient="bottom")),
+        fill=alt.Fill("regime_label:N", scale=regime_scale(), legend=None),
         tooltip=[alt.Tooltip("wheel:N", title="wheel"), alt.Tooltip("rail_text:N", title="rail"),
                  alt.Tooltip("tgamma_n:Q", title="Tγ [N]", format=".1f"),
                  alt.Tooltip("tgamma_std_n:Q", title="± std [N]", format=".1f"),
@@ -250,7 +249,7 @@ def plan_view_chart(res: whatif.WhatIfResult) -> alt.LayerChart:
         fontSize=12, color="#424242", align="left").encode(x=alt.datum(10.9), y=alt.datum(0.0),
                                                             text="t:N")
     return alt.layer(body, frames, rails, wheels, labels, rail_names, arrow).properties(
-        height=260, title="Plan view: Tγ per wheel [N], bogie 1 leading")
+        height=300, title="Plan view from above: Tγ per wheel [N], colour = regime")
 
 
 def tgamma_bar_chart(res: whatif.WhatIfResult, check: whatif.PhysicsCheck | None):
@@ -259,7 +258,7 @@ def tgamma_bar_chart(res: whatif.WhatIfResult, check: whatif.PhysicsCheck | None
     w["regime_label"] = w["regime"].map(REGIME_LABELS)
     w["lo"] = w["tgamma_n"] - w["tgamma_std_n"]
     w["hi"] = w["tgamma_n"] + w["tgamma_std_n"]
-    w["wheel_rail"] = [f"{x} ({'left' if x[2] == 'l' else 'right'})" for x in w["wheel"]]
+    w["wheel_rail"] = w["wheel"]
     order = list(w["wheel_rail"])
     fn = load_damage_function(res.rail_grade)
     limits = pd.DataFrame({"tgamma": [fn.onset_tgamma_n, fn.zero_crossing_tgamma_n,
@@ -267,20 +266,23 @@ def tgamma_bar_chart(res: whatif.WhatIfResult, check: whatif.PhysicsCheck | None
                            "what": [f"RCF from {fn.onset_tgamma_n:.0f} N",
                                     f"wear from {fn.zero_crossing_tgamma_n:.0f} N",
                                     f"severe wear from {fn.severe_wear_tgamma_n:.0f} N"]})
-    x = alt.X("wheel_rail:N", sort=order, title="wheel (bogie, axle, side)",
-              axis=alt.Axis(labelAngle=-40))
+    x = alt.X("wheel_rail:N", sort=order,
+              title="wheel: bogie (1 leads), axle (1 leads), side (l = left, r = right rail)",
+              axis=alt.Axis(labelAngle=0, labelOverlap=False))
     bars = alt.Chart(w).mark_bar().encode(
         x=x, y=alt.Y("tgamma_n:Q", title="Tγ [N]"),
-        fill=alt.Fill("regime_label:N", scale=regime_scale(), legend=None),
+        fill=alt.Fill("regime_label:N", scale=regime_scale(),
+                      legend=alt.Legend(title=f"regime ({res.rail_grade} rail)",
+                                        orient="right")),
         tooltip=[alt.Tooltip("wheel:N"), alt.Tooltip("tgamma_n:Q", title="Tγ [N]", format=".1f"),
                  alt.Tooltip("tgamma_std_n:Q", title="± std [N]", format=".1f")])
     err = alt.Chart(w).mark_errorbar(ticks=True, color="black").encode(
         x=x, y=alt.Y("lo:Q", title="Tγ [N]"), y2="hi:Q")
-    rules = alt.Chart(limits).mark_rule(strokeDash=[5, 3], color="#555").encode(y="tgamma:Q")
-    rule_text = alt.Chart(limits).mark_text(align="right", dy=-6, fontSize=10,
-                                            color="#333").encode(
-        y="tgamma:Q", x=alt.value(590), text="what:N")
-    layers = [bars, err, rules, rule_text]
+    rules = alt.Chart(limits).mark_rule(color="#555").encode(
+        y="tgamma:Q", strokeDash=alt.StrokeDash(
+            "what:N", title="regime limits",
+            scale=alt.Scale(domain=list(limits["what"]), range=[[2, 2], [6, 3], [10, 2]])))
+    layers = [bars, err, rules]
     if check is not None and check.converged:
         p = check.wheels.copy()
         p["wheel_rail"] = order
@@ -291,14 +293,13 @@ def tgamma_bar_chart(res: whatif.WhatIfResult, check: whatif.PhysicsCheck | None
             shape=alt.Shape("source:N", legend=alt.Legend(title=None, orient="top")),
             tooltip=[alt.Tooltip("tgamma_physics_n:Q", title="physics Tγ [N]", format=".1f")]))
     return alt.layer(*layers).properties(
-        height=300, width=600,
-        title="Tγ per wheel, ± 1 standard deviation of the ensemble")
+        height=380, title="Tγ per wheel, ± 1 standard deviation of the ensemble (error bars)")
 
 
 def sweep_charts(sw: whatif.Sweep):
     """Tγ per wheel and the per-rail RCF per 100 MGT against the swept input."""
     w = sw.wheels.copy()
-    w["wheelset"] = [f"axle {x[:2]}" for x in w["wheel"]]
+    w["wheelset"] = [f"bogie {x[0]}, axle {x[1]}" for x in w["wheel"]]
     w["rail_title"] = w["rail"] + " rail wheels"
     w["domain"] = np.where(w["out_of_domain"], "outside", "inside")
     x = alt.X("value:Q", title=sw.label)
@@ -328,7 +329,9 @@ def sweep_charts(sw: whatif.Sweep):
     rcf = alt.layer(*bands_layers(sw.rail_grade, bottom, top),
                     alt.Chart(r).mark_line(point=True).encode(
                         x=x, y=alt.Y("rcf_plot:Q", title="RCF index per 100 MGT [×10⁻⁶]",
-                                     scale=rcf_scale(sw.rail_grade, bottom, top)),
+                                     scale=rcf_scale(sw.rail_grade, bottom, top),
+                                     axis=alt.Axis(values=rcf_ticks(bottom, top),
+                                                   labelOverlap=False)),
                         stroke=rail_stroke(),
                         tooltip=["rail:N", alt.Tooltip("value:Q", title=sw.label),
                                  alt.Tooltip("rcf_e6:Q", title="RCF per 100 MGT [×10⁻⁶]",
@@ -337,8 +340,9 @@ def sweep_charts(sw: whatif.Sweep):
         r["rcf_phys"] = (r["rcf_per_100mgt_physics"] * 1e6).clip(lower=bottom, upper=top)
         rcf = alt.layer(rcf, alt.Chart(r).mark_point(shape="diamond", filled=True, size=40)
                         .encode(x=x, y="rcf_phys:Q", stroke=rail_stroke(), fill=rail_fill()))
-    rcf = rcf.properties(height=280, width=700, title="RCF per 100 MGT on each rail, as traffic "
-                                                      "of this locomotive alone")
+    rcf = rcf.properties(height=320, width=760,
+                         title="RCF per 100 MGT on each rail, as traffic of this locomotive "
+                               "alone (wear below the axis drawn at it)")
     return tg, rcf
 
 
@@ -362,20 +366,24 @@ def page_whatif() -> None:
             st.warning(f"This condition lies outside the surrogate's training domain "
                        f"(first: {res.out_of_domain_feature}): the values are extrapolated. "
                        "Check them against the reference physics below.", icon="⚠️")
-        cols = st.columns(4)
-        cols[0].metric("Coupler force FLong", f"{si['coupler_force_n'] / 1e3:.0f} kN",
-                       help="the steady balance" if c.coupler_force_kn is None else "given")
-        cols[1].metric("Cant deficiency", f"{si['cant_deficiency_mm']:+.0f} mm",
-                       help="negative = cant excess (the train runs below the balance speed)")
+        cd = si["cant_deficiency_mm"]
+        st.markdown(f"Coupler force FLong **{si['coupler_force_n'] / 1e3:.0f} kN** "
+                    f"({'steady balance' if c.coupler_force_kn is None else 'given'}) · "
+                    + ("tangent track" if c.radius_m == 0 else
+                       f"cant {'deficiency' if cd >= 0 else 'excess'} **{abs(cd):.0f} mm**")
+                    + f" · friction **{c.friction_coefficient:g}**")
+        cols = st.columns(2)
         for k, row in enumerate(res.rails.itertuples()):
             hl = f" ({row.high_low})" if row.high_low else ""
-            sev = row.severity if row.rcf_per_100mgt > 0 else "none (wear)"
-            cols[2 + k].metric(f"{row.rail.capitalize()} rail{hl}",
-                               f"{row.rcf_per_100mgt * 1e6:+.2f}×10⁻⁶",
-                               delta=sev, delta_color="off",
-                               help="RCF index per 100 MGT if all traffic were this "
-                                    "locomotive at this condition, and its Table 1 class; "
-                                    f"mean Tγ of the rail's wheels {row.mean_tgamma_n:.0f} N")
+            sev = row.severity if row.rcf_per_100mgt > 0 else "none: wear"
+            cols[k].metric(f"{row.rail.capitalize()} rail{hl}: RCF per 100 MGT",
+                           f"{row.rcf_per_100mgt * 1e6:+.2f} ×10⁻⁶",
+                           delta=f"Table 1: {sev}; mean Tγ {row.mean_tgamma_n:.0f} N",
+                           delta_color="off", delta_arrow="off",
+                           help="the RCF index per 100 MGT if all traffic were this "
+                                "locomotive at this condition (the sum of the rail's six "
+                                "wheels per pass, per MGT of the locomotive's 136 t), and "
+                                "its Table 1 class; negative: wear removes cracks")
         st.altair_chart(plan_view_chart(res), width="stretch", key="wi_plan_chart")
         check = None
         if st.button("Check the surrogate against the reference physics", key="wi_check"):
@@ -474,9 +482,10 @@ def bands_layers(grade, bottom, top):
     b["hi"] = (b["upper"] * 1e6).clip(lower=bottom, upper=top)
     rect = alt.Chart(b).mark_rect(opacity=1.0).encode(
         y=alt.Y("lo:Q", scale=rcf_scale(grade, bottom, top)), y2="hi:Q",
-        fill=alt.Fill("label:N", title=f"Table 1 ({grade} rail), crack per 100 MGT",
-                      scale=alt.Scale(domain=list(BAND_LABELS), range=list(BAND_COLOURS)),
-                      legend=alt.Legend(orient="right", symbolType="square")))
+        fill=alt.Fill("label:N", title=[f"Table 1 class ({grade} rail):", "crack per 100 MGT"],
+                      scale=alt.Scale(domain=list(BAND_LABELS)[::-1],
+                                      range=list(BAND_COLOURS)[::-1]),
+                      legend=alt.Legend(orient="right", symbolType="square", labelLimit=260)))
     return [rect]
 
 
@@ -485,18 +494,34 @@ def rcf_ticks(bottom, top):
             if bottom <= v <= top]
 
 
-def route_chart(seg: pd.DataFrame, plan: pd.DataFrame | None, grade: str, *, series="rail",
-                title="", height=300):
+def chainage_range(seg: pd.DataFrame, key: str) -> tuple[float, float]:
+    """A slider for the chainage shown [km] (both charts and the table follow it)."""
+    lo = float(seg["start_m"].min()) / 1e3
+    hi = float(seg["end_m"].max()) / 1e3
+    a, b = st.slider("Chainage shown [km]", min_value=np.floor(lo * 10) / 10,
+                     max_value=np.ceil(hi * 10) / 10,
+                     value=(np.floor(lo * 10) / 10, np.ceil(hi * 10) / 10), step=0.1,
+                     key=key)
+    return a * 1e3, b * 1e3
+
+
+def in_range(frame: pd.DataFrame, rng) -> pd.DataFrame:
+    return frame[(frame["end_m"] > rng[0]) & (frame["start_m"] < rng[1])]
+
+
+def route_charts(seg: pd.DataFrame, plan: pd.DataFrame | None, grade: str, *, series="rail",
+                 title=""):
     """RCF per 100 MGT along the route over the Table 1 bands (symmetric log, as the scan's
-    rcf_along_route.png), grinding sites on top, the curvature below; zoom with the mouse."""
+    rcf_along_route.png) with the grinding sites on top; and the curvature below."""
     bottom, top = rcf_axis_limits(seg["rcf_per_100mgt"], grade)
-    d = seg[["start_m", "end_m", series, "rcf_per_100mgt", "severity", "mgt_to_heavy",
-             "high_low", "radius_m"]].copy() if series == "rail" else seg.copy()
+    d = seg.copy()
+    d.attrs = {}
     d["km"] = d["start_m"] / 1e3
     d["rcf_e6"] = d["rcf_per_100mgt"] * 1e6
     d["rcf_plot"] = d["rcf_e6"].clip(lower=bottom)
     d[series] = d[series].astype(str)
-    zoom = alt.selection_interval(bind="scales", encodings=["x"])
+    lo, hi = float(d["start_m"].min()) / 1e3, float(d["end_m"].max()) / 1e3
+    xs = alt.Scale(domain=[lo, hi], nice=False)
     stroke = rail_stroke() if series == "rail" else alt.Stroke(
         "scenario:N", title="scenario", scale=alt.Scale(range=["#1f4e9a", "#d9480f"]))
     tips = [alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
@@ -506,37 +531,44 @@ def route_chart(seg: pd.DataFrame, plan: pd.DataFrame | None, grade: str, *, ser
         tips += [alt.Tooltip("severity:N"), alt.Tooltip("mgt_to_heavy:Q",
                                                         title="MGT to heavy", format=".1f")]
     lines = alt.Chart(d).mark_line(interpolate="step-after", strokeWidth=1.1).encode(
-        x=alt.X("km:Q", title=None, scale=alt.Scale(nice=False)),
+        x=alt.X("km:Q", title="chainage [km]", scale=xs),
         y=alt.Y("rcf_plot:Q", scale=rcf_scale(grade, bottom, top),
-                axis=alt.Axis(values=rcf_ticks(bottom, top)),
+                axis=alt.Axis(values=rcf_ticks(bottom, top), labelOverlap=False),
                 title=["RCF index per 100 MGT [×10⁻⁶]", "(linear near 0, log beyond)"]),
-        stroke=stroke, tooltip=tips).add_params(zoom)
+        stroke=stroke, tooltip=tips)
     layers = [*bands_layers(grade, bottom, top), lines]
     if plan is not None and len(plan):
         p = plan.copy()
-        p["a"], p["b"] = p["start_m"] / 1e3, p["end_m"] / 1e3
+        p.attrs = {}
+        p["a"] = p["start_m"].clip(lower=lo * 1e3) / 1e3
+        p["b"] = p["end_m"].clip(upper=hi * 1e3) / 1e3
+        p = p[p["b"] > p["a"]]
         p["y"] = top / 1.3
-        p["what"] = "grinding site"
+        p["what"] = "grinding site (heavy RCF within the horizon)"
         p["due"] = [f"{x:.1f} MGT" for x in p["due_mgt"]]
         layers.append(alt.Chart(p).mark_rule(strokeWidth=6, color="black").encode(
             x="a:Q", x2="b:Q", y="y:Q",
+            strokeOpacity=alt.StrokeOpacity("what:N", title=None,
+                                            legend=alt.Legend(orient="top")),
             tooltip=[alt.Tooltip("site:Q"), alt.Tooltip("rail:N"),
                      alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
                      alt.Tooltip("end_m:Q", title="to [m]", format=".0f"),
                      alt.Tooltip("due:N", title="heavy RCF after")]))
-    upper = alt.layer(*layers).properties(height=height, title=title)
-    k = seg.drop_duplicates("start_m")[["start_m", "curvature_1_m"]].copy()
+    upper = alt.layer(*layers).properties(height=400, title=title)
+    k = d.drop_duplicates("start_m")[["start_m", "curvature_1_m"]].copy()
     k["km"] = k["start_m"] / 1e3
     k["k"] = k["curvature_1_m"] * 1e3
     lim = max(float(k["k"].abs().max()) * 1.15, 0.5) if len(k) else 0.5
     lower = alt.Chart(k).mark_area(interpolate="step-after", color="#7f7f7f").encode(
-        x=alt.X("km:Q", title="chainage [km]", scale=alt.Scale(nice=False)),
-        y=alt.Y("k:Q", title=["curvature 1000/R", "[1/km], + right-hand"],
+        x=alt.X("km:Q", title="chainage [km]", scale=xs),
+        y=alt.Y("k:Q", title=["1000/R", "[1/km]"],
                 scale=alt.Scale(domain=[-lim, lim])),
         tooltip=[alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
-                 alt.Tooltip("k:Q", title="1000/R [1/km]", format=".2f")]).add_params(
-        zoom).properties(height=90)
-    return alt.vconcat(upper, lower, spacing=4).resolve_scale(x="shared")
+                 alt.Tooltip("k:Q", title="1000/R [1/km]", format=".2f")]).properties(
+        height=190, title=alt.TitleParams("Curvature: + right-hand curve (left rail high), "
+                                          "− left-hand (right rail high)", fontSize=12,
+                                          fontWeight="normal"))
+    return upper, lower
 
 
 def segments_display(seg: pd.DataFrame) -> pd.DataFrame:
@@ -547,16 +579,20 @@ def segments_display(seg: pd.DataFrame) -> pd.DataFrame:
             "locomotive_share", "tgamma_std_n", "out_of_domain_share"]
     d = seg[[c for c in cols if c in seg.columns]].copy()
     d.attrs = {}
+    d["high_low"] = d["high_low"].astype(str).replace("", "tangent")
     d["rcf_per_100mgt"] = d["rcf_per_100mgt"] * 1e6
     for c in ("mgt_to_light", "mgt_to_medium", "mgt_to_heavy"):
         d[c] = d[c].replace(np.inf, np.nan)
+    for c in ("date_heavy", "last_ground"):
+        if c in d and pd.to_datetime(d[c]).isna().all():
+            d = d.drop(columns=c)
     return d
 
 
 SEGMENT_CONFIG = {
     "start_m": st.column_config.NumberColumn("from [m]", format="%.0f"),
     "end_m": st.column_config.NumberColumn("to [m]", format="%.0f"),
-    "high_low": "high/low",
+    "high_low": "high/low", "severity": "Table 1 class",
     "radius_m": st.column_config.NumberColumn("radius [m]", format="%.0f"),
     "cant_mm": st.column_config.NumberColumn("cant [mm]", format="%.0f"),
     "mean_speed_kmh": st.column_config.NumberColumn("speed [km/h]", format="%.1f"),
@@ -584,15 +620,20 @@ PLAN_CONFIG = {
     "peak_rcf_per_100mgt": st.column_config.NumberColumn("peak RCF per 100 MGT [×10⁻⁶]",
                                                          format="%.2f"),
     "peak_start_m": st.column_config.NumberColumn("peak at [m]", format="%.0f"),
-    "high_low": "high/low", "segments_due": "segments due",
+    "high_low": "high/low", "segments_due": "segments due", "peak_severity": "peak class",
 }
 
 
 def plan_display(plan: pd.DataFrame) -> pd.DataFrame:
     d = plan.copy()
     d.attrs = {}
+    if "high_low" in d:
+        d["high_low"] = d["high_low"].astype(str).replace("", "tangent")
     if "peak_rcf_per_100mgt" in d:
         d["peak_rcf_per_100mgt"] = d["peak_rcf_per_100mgt"] * 1e6
+    for c in ("due_date", "last_ground"):
+        if c in d and pd.to_datetime(d[c]).isna().all():
+            d = d.drop(columns=c)
     return d
 
 
@@ -698,7 +739,7 @@ def show_scan(result, key: str) -> None:
             t = tot[rail]
             cols[1 + k].metric(f"Peak RCF, {rail} rail", e6(t["peak_rcf_per_100mgt"]),
                                delta=f"at {t['peak_start_m'] / 1e3:.2f} km",
-                               delta_color="off", help="RCF index per 100 MGT")
+                               delta_color="off", delta_arrow="off", help="RCF index per 100 MGT")
     heavy = [t["min_mgt_to_heavy"] for t in tot.values() if t["min_mgt_to_heavy"] is not None]
     cols[3].metric("First heavy RCF", mgt_text(min(heavy)) if heavy else "never",
                    help="least traffic until a segment reaches heavy RCF (3 mm crack)")
@@ -706,19 +747,25 @@ def show_scan(result, key: str) -> None:
     cols[4].metric("Grinding plan", f"{g['sites']} site(s)",
                    delta=f"{g['length_m'] / 1e3:.2f} km within {g['horizon_mgt']:g} MGT",
                    delta_color="off")
-    st.altair_chart(route_chart(seg, plan, grade,
-                                title=f"{summ['route'].get('file', summ['route']['name'])}: "
-                                      f"{summ['train']['name']} "
-                                      f"({summ['train']['vehicles']} vehicles), {grade} rail"),
-                    width="stretch", key=f"{key}_chart")
-    st.caption("Drag to pan, scroll to zoom the chainage. Bands: the paper's Table 1 classes "
-               "by the crack depth reached per 100 MGT; below 0: wear dominates.")
+    rng = chainage_range(seg, f"{key}_range")
+    upper, lower = route_charts(
+        in_range(seg, rng), in_range(plan, rng) if len(plan) else plan, grade,
+        title=f"{summ['route'].get('file', summ['route']['name'])}: RCF damage per 100 MGT of "
+              f"the {summ['train']['name']} train ({summ['train']['vehicles']} vehicles), "
+              f"{grade} rail")
+    st.altair_chart(upper, width="stretch", key=f"{key}_chart")
+    st.altair_chart(lower, width="stretch", key=f"{key}_curvature")
+    st.caption("Bands: the paper's Table 1 classes by the crack depth reached per 100 MGT; "
+               "below 0 wear dominates (drawn down to the axis). Narrow the chainage above "
+               "to read a stretch.")
     st.subheader("Segments")
     sev = st.multiselect("Show severity", list(SEVERITY_LEVELS),
                          default=["medium", "heavy", "severe"], key=f"{key}_severity")
-    shown = seg[seg["severity"].astype(str).isin(sev)]
-    st.caption(f"{len(shown)} of {len(seg)} rail segments shown; the download has all "
-               "segments and columns (the scan's segments.csv).")
+    shown = in_range(seg, rng)
+    shown = shown[shown["severity"].astype(str).isin(sev)]
+    st.caption(f"{len(shown)} of {len(seg)} rail segments shown (chainage and severity as "
+               "chosen); the download has every segment and column (the scan's "
+               "segments.csv).")
     st.dataframe(segments_display(shown), hide_index=True, column_config=SEGMENT_CONFIG,
                  height=300, key=f"{key}_segments")
     name = Path(str(summ["route"].get("file", "route"))).stem
@@ -830,10 +877,11 @@ def show_comparison(cmp_, ra) -> None:
         pd.DataFrame({"start_m": f["start_m"], "end_m": f["end_m"], "scenario": lb,
                       "rcf_per_100mgt": f["rcf_per_100mgt_b"],
                       "curvature_1_m": f["curvature_1_m"]})])
-    st.altair_chart(route_chart(long, None, grade, series="scenario",
-                                title=f"{rail} rail: RCF per 100 MGT, {la} and {lb}"),
-                    width="stretch", key="cmp_chart")
-    d = f[["start_m", "rcf_per_100mgt_diff"]].copy()
+    rng = chainage_range(long, "cmp_range")
+    upper, lower = route_charts(in_range(long, rng), None, grade, series="scenario",
+                                title=f"{rail} rail: RCF per 100 MGT, {la} and {lb}")
+    st.altair_chart(upper, width="stretch", key="cmp_chart")
+    d = in_range(f, rng)[["start_m", "rcf_per_100mgt_diff"]].copy()
     d["km"] = d["start_m"] / 1e3
     d["diff"] = d["rcf_per_100mgt_diff"] * 1e6
     d["sign"] = np.where(d["diff"] > 0, f"more RCF in {lb}", f"less RCF in {lb}")
@@ -845,9 +893,9 @@ def show_comparison(cmp_, ra) -> None:
                                         range=["#c62828", "#2e7d32"])),
         tooltip=[alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
                  alt.Tooltip("diff:Q", title="difference [×10⁻⁶]", format=".2f")]
-    ).properties(height=180, title=f"Difference on the {rail} rail").interactive(
-        bind_y=False)
+    ).properties(height=180, title=f"Difference on the {rail} rail ({lb} − {la})")
     st.altair_chart(diff_chart, width="stretch", key="cmp_diff_chart")
+    st.altair_chart(lower, width="stretch", key="cmp_curvature")
     changed = seg[seg["severity_change"] != 0].copy()
     with st.expander(f"Segments whose Table 1 class changes ({len(changed)})"):
         changed["rcf_a"] = changed["rcf_per_100mgt_a"] * 1e6
@@ -902,14 +950,15 @@ def state_chart(state: pd.DataFrame, inspections: pd.DataFrame, grade: str):
         y=alt.Y("lo:Q", scale=alt.Scale(type="symlog", constant=0.5, domain=[0, top],
                                         nice=False)), y2="hi:Q",
         fill=alt.Fill("label:N", title="Table 1 class (crack depth)",
-                      scale=alt.Scale(domain=list(BAND_LABELS[1:]),
-                                      range=list(BAND_COLOURS[1:]))))
+                      scale=alt.Scale(domain=list(BAND_LABELS[1:])[::-1],
+                                      range=list(BAND_COLOURS[1:])[::-1]),
+                      legend=alt.Legend(labelLimit=260)))
     zoom = alt.selection_interval(bind="scales", encodings=["x"])
     lines = alt.Chart(d).mark_line(interpolate="step-after", strokeWidth=1.1).encode(
         x=alt.X("km:Q", title="chainage [km]", scale=alt.Scale(nice=False)),
         y=alt.Y("crack_depth_mm:Q", title=["predicted crack depth [mm]", "(2 mm × Miner sum)"],
                 scale=alt.Scale(type="symlog", constant=0.5, domain=[0, top], nice=False),
-                axis=alt.Axis(values=[0, 0.5, 1, 2, 3, 5, 10, 20])),
+                axis=alt.Axis(values=[0, 0.5, 1, 2, 3, 5, 10, 20], labelOverlap=False)),
         stroke=rail_stroke(),
         tooltip=[alt.Tooltip("start_m:Q", title="from [m]", format=".0f"), "rail:N",
                  alt.Tooltip("crack_depth_mm:Q", title="depth [mm]", format=".2f"),
@@ -922,16 +971,19 @@ def state_chart(state: pd.DataFrame, inspections: pd.DataFrame, grade: str):
         depth = i["crack_depth_m"].astype(float) * 1e3 if "crack_depth_m" in i else np.nan
         rep = {"none": 0.0, "light": 0.25, "medium": 0.75, "heavy": 2.0, "severe": top * 0.9}
         i["depth_mm"] = np.where(np.isfinite(depth), depth, i["severity"].map(rep))
-        i["what"] = "inspection"
-        layers.append(alt.Chart(i).mark_point(shape="triangle-up", filled=True, size=45,
-                                              opacity=0.85).encode(
-            x="km:Q", y="depth_mm:Q", fill=rail_fill(),
-            shape=alt.Shape("what:N", legend=alt.Legend(title=None)),
+        i["what"] = "inspection, " + i["rail"].astype(str) + " rail"
+        layers.append(alt.Chart(i).mark_point(filled=True, size=50, color="black",
+                                              opacity=0.9).encode(
+            x="km:Q", y="depth_mm:Q",
+            shape=alt.Shape("what:N", title="inspected crack",
+                            scale=alt.Scale(domain=["inspection, left rail",
+                                                    "inspection, right rail"],
+                                            range=["triangle-up", "triangle-down"])),
             tooltip=[alt.Tooltip("date:T"), alt.Tooltip("chainage_m:Q", title="at [m]"),
                      "rail:N", "method:N", "severity:N",
                      alt.Tooltip("depth_mm:Q", title="depth [mm] (class middle if none)",
                                  format=".2f")]))
-    return alt.layer(*layers).properties(height=300, title=f"Damage state ({grade} rail) "
+    return alt.layer(*layers).properties(height=380, title=f"Damage state ({grade} rail) "
                                                            "and inspections")
 
 
@@ -1016,7 +1068,8 @@ def maintenance_state(url, store, fp, route: str, as_of: dt.date) -> None:
     st.altair_chart(state_chart(state, insp, grade), width="stretch", key="mt_state_chart")
     st.caption(f"From scan {sid} (its damage per train pass) and the traffic and grinding "
                f"records up to {as_of}; grinding resets the damage over the ground extent "
-               "(the paper, section 7). Triangles: inspections up to that date.")
+               "(the paper, section 7). Triangles: inspections up to that date, at their "
+               "measured depth (or the middle of their class when only the class is known).")
     st.subheader("Grinding plan from this state")
     c1, c2 = st.columns(2)
     horizon = c1.number_input("Horizon [MGT]", min_value=1.0, value=50.0, step=5.0,
@@ -1037,6 +1090,10 @@ def maintenance_state(url, store, fp, route: str, as_of: dt.date) -> None:
                 f" km** reach heavy RCF within {horizon:g} MGT"
                 + (f"; dates from {src}, {t:.1f} MGT/year." if t else
                    " (no traffic recorded: no dates)."))
+    overdue = int((plan["due_mgt"] <= 0).sum()) if len(plan) else 0
+    if overdue:
+        st.warning(f"{overdue} site(s) have reached heavy RCF already (due after 0 MGT): "
+                   "overdue.", icon="⚠️")
     if len(plan):
         st.dataframe(plan_display(plan), hide_index=True, column_config=PLAN_CONFIG,
                      key="mt_plan")
@@ -1160,8 +1217,14 @@ def page_models() -> None:
                 st.warning(f"{row.name} was trained on physics {row.physics_version}; the "
                            "physics has changed since: retrain it before relying on small "
                            "differences.", icon="⚠️")
-        st.dataframe(files.drop(columns=["path"]), hide_index=True, key="md_files",
+        shown = files[["name", "worst_r2", "worst_mae_n", "regime_agreement", "n_rows",
+                       "n_members", "created_utc", "stale", "physics_version",
+                       "dataset_hash"]].copy()
+        shown["dataset_hash"] = shown["dataset_hash"].astype(str).str[:12]
+        st.dataframe(shown, hide_index=True, key="md_files",
                      column_config={
+                         "created_utc": "trained (UTC)", "physics_version": "physics",
+                         "dataset_hash": "training set",
                          "worst_r2": st.column_config.NumberColumn("worst R²", format="%.4f"),
                          "worst_mae_n": st.column_config.NumberColumn("worst MAE [N]",
                                                                       format="%.2f"),
@@ -1194,7 +1257,11 @@ def page_models() -> None:
         st.dataframe(reg.drop(columns=["path", "file_hash"]), hide_index=True,
                      key="md_registry")
     st.subheader("Training sets")
-    st.dataframe(catalog.training_sets(store), hide_index=True, key="md_training")
+    ts = catalog.training_sets(store)
+    ts["dataset_hash"] = ts["dataset_hash"].astype(str).str[:12]
+    st.dataframe(ts, hide_index=True, key="md_training", column_config={
+        "dataset_hash": "training set (hash)", "used_by": "used by", "n_rows": "conditions",
+        "physics_version": "physics"})
     st.subheader("Retraining runs and gate decisions")
     runs = catalog.retrain_runs(store)
     if runs.empty:
