@@ -19,7 +19,11 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
+import hashlib
+import json
 import tempfile
+import threading
+from collections import OrderedDict
 from pathlib import Path
 
 import altair as alt
@@ -98,10 +102,41 @@ def _clean(message: str, folder) -> str:
     return str(message).replace(f"{folder}/", "").replace(str(folder), "")
 
 
-@st.cache_data(show_spinner=False, max_entries=12)
+#: Scans kept in memory (the 120 km demo's result is ~10 MB).
+SCAN_CACHE_ENTRIES = 12
+
+
+@st.cache_resource(show_spinner=False)
+def scan_cache() -> dict:
+    """The process-wide cache of scan results: an LRU of :data:`SCAN_CACHE_ENTRIES`.
+
+    Not ``st.cache_data``: a scan reports its progress to a bar on the page while it runs,
+    and Streamlit replays (and refuses) element calls made inside a ``cache_data`` function.
+    The results are keyed, like ``cache_data``'s, by the hash of every input.
+    """
+    return {"lock": threading.Lock(), "results": OrderedDict()}
+
+
+def _scan_key(*parts) -> str:
+    h = hashlib.sha256()
+    for part in parts:
+        h.update(part if isinstance(part, bytes) else
+                 json.dumps(part, sort_keys=True, default=str).encode())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
 def cached_scan(route_name: str, route_bytes: bytes, train_name: str, train_bytes: bytes,
-                settings: dict, grinding: dict, model_key: str, _progress=None):
-    """Scan a route file (written to a temporary folder under its own name): scan_file."""
+                settings: dict, grinding: dict, model_key: str, progress=None):
+    """Scan a route file (written to a temporary folder under its own name): scan_file, once
+    per set of inputs; ``progress(done, total)`` while it runs."""
+    key = _scan_key(route_name, route_bytes, train_name, train_bytes, settings, grinding,
+                    model_key)
+    cache = scan_cache()
+    with cache["lock"]:
+        if key in cache["results"]:
+            cache["results"].move_to_end(key)
+            return cache["results"][key]
     with tempfile.TemporaryDirectory(prefix="railtwin-app-") as tmp:
         route = Path(tmp) / route_name
         route.write_bytes(route_bytes)
@@ -110,14 +145,19 @@ def cached_scan(route_name: str, route_bytes: bytes, train_name: str, train_byte
         try:
             s = ScanSettings(**settings, grinding=GrindingSettings(**grinding))
             result = scan_file(route, train_path=train, model_path=model_key or None,
-                               settings=s, on_progress=_progress)
+                               settings=s, on_progress=progress)
         except InputError as exc:
             raise InputError(_clean(exc.reason, tmp), file=None if exc.file is None
                              else _clean(exc.file, tmp), row=exc.row, field=exc.field) from None
     summary = dict(result.summary)
     summary["route"] = dict(summary["route"], file=route_name)
     summary["train"] = dict(summary["train"], file=train_name)
-    return dataclasses.replace(result, summary=summary)
+    result = dataclasses.replace(result, summary=summary)
+    with cache["lock"]:
+        cache["results"][key] = result
+        while len(cache["results"]) > SCAN_CACHE_ENTRIES:
+            cache["results"].popitem(last=False)
+    return result
 
 
 @st.cache_data(show_spinner=False, max_entries=32)
@@ -707,7 +747,7 @@ def run_scenario(params: dict, label: str):
     try:
         return cached_scan(params["route"][0], params["route"][1], params["train"][0],
                            params["train"][1], params["settings"], params["grinding"], "",
-                           _progress=progress)
+                           progress=progress)
     finally:
         bar.empty()
 
@@ -942,6 +982,7 @@ def store_or_error():
 def state_chart(state: pd.DataFrame, inspections: pd.DataFrame, grade: str):
     """Crack depth along the route per rail over the Table 1 depth bands, and inspections."""
     d = state.copy()
+    d.attrs = {}
     d["km"] = d["start_m"] / 1e3
     top = max(4.0, float(d["crack_depth_mm"].max()) * 1.1 if len(d) else 4.0)
     bands = pd.DataFrame({"lo": [0.0, 0.5, 1.0, 3.0], "hi": [0.5, 1.0, 3.0, top],
@@ -967,6 +1008,7 @@ def state_chart(state: pd.DataFrame, inspections: pd.DataFrame, grade: str):
     layers = [rect, lines]
     if len(inspections):
         i = inspections.copy()
+        i.attrs = {}
         i["km"] = i["chainage_m"] / 1e3
         depth = i["crack_depth_m"].astype(float) * 1e3 if "crack_depth_m" in i else np.nan
         rep = {"none": 0.0, "light": 0.25, "medium": 0.75, "heavy": 2.0, "severe": top * 0.9}
