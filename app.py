@@ -211,7 +211,7 @@ def regime_scale():
 def whatif_inputs():
     """The condition's widgets; returns (Condition tuple, grade, base radius sign)."""
     presets = whatif.friction_presets()
-    speed = st.slider("Speed [km/h]", 0.0, 120.0, 50.0, 1.0, key="wi_speed")
+    speed = st.slider("Speed [km/h]", 0.0, 120.0, 50.0, 1.0, format="%.0f", key="wi_speed")
     notch = st.slider("Notch [-] (negative = dynamic brake)", -8, 8, 8, key="wi_notch")
     track = st.radio("Track", ["Tangent", "Right-hand curve", "Left-hand curve"], index=1,
                      horizontal=True, key="wi_track")
@@ -220,7 +220,7 @@ def whatif_inputs():
         r = st.number_input("Curve radius [m]", min_value=100.0, max_value=20000.0,
                             value=1200.0, step=50.0, key="wi_radius")
         radius = r if track == "Right-hand curve" else -r
-    cant = st.slider("Cant [mm]", 0.0, 200.0, 65.0, 5.0, key="wi_cant")
+    cant = st.slider("Cant [mm]", 0.0, 200.0, 65.0, 5.0, format="%.0f", key="wi_cant")
     rail = st.radio("Rail friction", ["Dry", "Wet", "Custom"], horizontal=True,
                     key="wi_friction_preset",
                     help=f"Peak wheel-rail friction: dry {presets['dry']:g} (the paper's cap), "
@@ -237,7 +237,7 @@ def whatif_inputs():
     force = None
     if not auto:
         force = st.slider("Coupler force FLong [kN] (+ tension)", -600.0, 600.0, 300.0, 10.0,
-                          key="wi_coupler")
+                          format="%.0f", key="wi_coupler")
     grade = st.selectbox("Rail grade", list(GRADE_LABELS), format_func=GRADE_LABELS.get,
                          key="wi_grade")
     return (float(speed), int(notch), float(radius), float(cant), float(mu),
@@ -521,7 +521,7 @@ def bands_layers(grade, bottom, top):
     b["lo"] = (b["lower"] * 1e6).clip(lower=bottom, upper=top)
     b["hi"] = (b["upper"] * 1e6).clip(lower=bottom, upper=top)
     rect = alt.Chart(b).mark_rect(opacity=1.0).encode(
-        y=alt.Y("lo:Q", scale=rcf_scale(grade, bottom, top)), y2="hi:Q",
+        y=alt.Y("lo:Q", scale=rcf_scale(grade, bottom, top), axis=None), y2="hi:Q",
         fill=alt.Fill("label:N", title=[f"Table 1 class ({grade} rail):", "crack per 100 MGT"],
                       scale=alt.Scale(domain=list(BAND_LABELS)[::-1],
                                       range=list(BAND_COLOURS)[::-1]),
@@ -989,7 +989,7 @@ def state_chart(state: pd.DataFrame, inspections: pd.DataFrame, grade: str):
                           "label": list(BAND_LABELS[1:])})
     rect = alt.Chart(bands).mark_rect().encode(
         y=alt.Y("lo:Q", scale=alt.Scale(type="symlog", constant=0.5, domain=[0, top],
-                                        nice=False)), y2="hi:Q",
+                                        nice=False), axis=None), y2="hi:Q",
         fill=alt.Fill("label:N", title="Table 1 class (crack depth)",
                       scale=alt.Scale(domain=list(BAND_LABELS[1:])[::-1],
                                       range=list(BAND_COLOURS[1:])[::-1]),
