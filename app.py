@@ -203,10 +203,6 @@ def csv_bytes(frame: pd.DataFrame) -> bytes:
     return segments_for_csv(frame).to_csv(index=False, float_format="%.6g").encode()
 
 
-def regime_scale():
-    return alt.Scale(domain=[REGIME_LABELS[r] for r in REGIMES], range=list(REGIME_COLOURS))
-
-
 # ============================================================================ what-if page
 def whatif_inputs():
     """The condition's widgets; returns (Condition tuple, grade, base radius sign)."""
@@ -244,7 +240,26 @@ def whatif_inputs():
             None if force is None else float(force)), grade
 
 
-def plan_view_chart(res: whatif.WhatIfResult) -> alt.LayerChart:
+# The what-if charts are Vega-Lite specs written as dicts (st.vega_lite_chart): they are
+# redrawn on every input change, and building them with altair took ~0.5 s a page on two
+# busy cores (its schema objects and validation), a dict takes microseconds.
+def _q(field, title=None, **kw):
+    return {"field": field, "type": "quantitative", **({"title": title} if title else {}), **kw}
+
+
+def _regime_scale() -> dict:
+    return {"domain": [REGIME_LABELS[r] for r in REGIMES], "range": list(REGIME_COLOURS)}
+
+
+def _rail_scale() -> dict:
+    return {"domain": list(RAIL_COLOURS), "range": list(RAIL_COLOURS.values())}
+
+
+def _tip(field, title, fmt=None, kind="nominal"):
+    return {"field": field, "type": kind, "title": title, **({"format": fmt} if fmt else {})}
+
+
+def plan_view(res: whatif.WhatIfResult) -> tuple[pd.DataFrame, dict]:
     """The locomotive seen from above, travelling to the right: its 12 wheels by regime."""
     w = res.wheels.copy()
     w["y"] = np.where(w["rail"] == "left", 0.75, -0.75)
@@ -256,134 +271,186 @@ def plan_view_chart(res: whatif.WhatIfResult) -> alt.LayerChart:
     w["rail_text"] = [f"{r} rail{' (' + h + ')' if h else ''}" for r, h
                       in zip(w["rail"], w["high_low"], strict=True)]
     off = whatif.wheelset_offsets_m()
-    bogies = pd.DataFrame({"x0": [min(off[:3]) - 1.2, min(off[3:]) - 1.2],
-                           "x1": [max(off[:3]) + 1.2, max(off[3:]) + 1.2]})
-    x_scale = alt.Scale(domain=[-12.5, 14.5])
-    y_scale = alt.Scale(domain=[-1.75, 1.75])
-    body = alt.Chart(pd.DataFrame({"x0": [-10.5], "x1": [10.5], "y0": [-1.05],
-                                   "y1": [1.05]})).mark_rect(
-        fill="#f4f4f4", stroke="#9e9e9e", cornerRadius=6).encode(
-        x=alt.X("x0:Q", scale=x_scale, axis=alt.Axis(title="position along the locomotive "
-                                                           "[m] (direction of travel →)",
-                                                     values=list(range(-10, 12, 2)))),
-        x2="x1:Q", y=alt.Y("y0:Q", scale=y_scale, axis=None), y2="y1:Q")
-    frames = alt.Chart(bogies).mark_rect(fill="none", stroke="#757575", strokeDash=[4, 2]
-                                         ).encode(x="x0:Q", x2="x1:Q", y=alt.datum(-0.95),
-                                                  y2=alt.datum(0.95))
-    rails = alt.Chart(pd.DataFrame({"y": [0.75, -0.75]})).mark_rule(
-        color="#616161", strokeWidth=1.5).encode(y="y:Q")
-    rail_names = alt.Chart(w.drop_duplicates("rail")).mark_text(
-        align="left", dx=4, fontSize=11, color="#424242").encode(
-        x=alt.datum(10.9), y="y:Q", text="rail_text:N")
-    wheels = alt.Chart(w).mark_rect(stroke="black", strokeWidth=0.6).encode(
-        x="x0:Q", x2="x1:Q", y="y0:Q", y2="y1:Q",
-        fill=alt.Fill("regime_label:N", scale=regime_scale(), legend=None),
-        tooltip=[alt.Tooltip("wheel:N", title="wheel"), alt.Tooltip("rail_text:N", title="rail"),
-                 alt.Tooltip("tgamma_n:Q", title="Tγ [N]", format=".1f"),
-                 alt.Tooltip("tgamma_std_n:Q", title="± std [N]", format=".1f"),
-                 alt.Tooltip("regime_label:N", title="regime"),
-                 alt.Tooltip("rcf_damage:Q", title="RCF index per wheel pass", format=".3e")])
-    labels = alt.Chart(w).mark_text(fontSize=11, fontWeight="bold").encode(
-        x="offset_m:Q", y="ly:Q", text="label:N")
-    arrow = alt.Chart(pd.DataFrame({"t": ["front ▶"]})).mark_text(
-        fontSize=12, color="#424242", align="left").encode(x=alt.datum(10.9), y=alt.datum(0.0),
-                                                            text="t:N")
-    return alt.layer(body, frames, rails, wheels, labels, rail_names, arrow).properties(
-        height=300, title="Plan view from above: Tγ per wheel [N], colour = regime")
+    bogies = [{"x0": float(min(off[:3])) - 1.2, "x1": float(max(off[:3])) + 1.2},
+              {"x0": float(min(off[3:])) - 1.2, "x1": float(max(off[3:])) + 1.2}]
+    x = _q("x0", scale={"domain": [-12.5, 14.5]},
+           axis={"title": "position along the locomotive [m] (direction of travel →)",
+                 "values": list(range(-10, 12, 2))})
+    spec = {"height": 300, "title": "Plan view from above: Tγ per wheel [N], colour = regime",
+            "layer": [
+                {"data": {"values": [{"x0": -10.5, "x1": 10.5, "y0": -1.05, "y1": 1.05}]},
+                 "mark": {"type": "rect", "fill": "#f4f4f4", "stroke": "#9e9e9e",
+                          "cornerRadius": 6},
+                 "encoding": {"x": x, "x2": {"field": "x1"},
+                              "y": _q("y0", scale={"domain": [-1.75, 1.75]}, axis=None),
+                              "y2": {"field": "y1"}}},
+                {"data": {"values": bogies},
+                 "mark": {"type": "rect", "fillOpacity": 0, "stroke": "#757575",
+                          "strokeDash": [4, 2]},
+                 "encoding": {"x": _q("x0"), "x2": {"field": "x1"}, "y": {"datum": -0.95},
+                              "y2": {"datum": 0.95}}},
+                {"data": {"values": [{"y": 0.75}, {"y": -0.75}]},
+                 "mark": {"type": "rule", "color": "#616161", "strokeWidth": 1.5},
+                 "encoding": {"y": _q("y")}},
+                {"mark": {"type": "rect", "stroke": "black", "strokeWidth": 0.6},
+                 "encoding": {"x": _q("x0"), "x2": {"field": "x1"}, "y": _q("y0"),
+                              "y2": {"field": "y1"},
+                              "fill": {"field": "regime_label", "type": "nominal",
+                                       "scale": _regime_scale(), "legend": None},
+                              "tooltip": [_tip("wheel", "wheel"), _tip("rail_text", "rail"),
+                                          _tip("tgamma_n", "Tγ [N]", ".1f", "quantitative"),
+                                          _tip("tgamma_std_n", "± std [N]", ".1f",
+                                               "quantitative"),
+                                          _tip("regime_label", "regime"),
+                                          _tip("rcf_damage", "RCF index per wheel pass",
+                                               ".3e", "quantitative")]}},
+                {"mark": {"type": "text", "fontSize": 11, "fontWeight": "bold"},
+                 "encoding": {"x": _q("offset_m"), "y": _q("ly"),
+                              "text": {"field": "label"}}},
+                {"transform": [{"filter": "datum.bogie == 1 && datum.axle == 1"}],
+                 "mark": {"type": "text", "align": "left", "dx": 4, "fontSize": 11,
+                          "color": "#424242"},
+                 "encoding": {"x": {"datum": 10.9}, "y": _q("y"),
+                              "text": {"field": "rail_text"}}},
+                {"data": {"values": [{"t": "front ▶"}]},
+                 "mark": {"type": "text", "fontSize": 12, "color": "#424242", "align": "left"},
+                 "encoding": {"x": {"datum": 10.9}, "y": {"datum": 0.0},
+                              "text": {"field": "t"}}}]}
+    return w.drop(columns=["high_low"]), spec
 
 
-def tgamma_bar_chart(res: whatif.WhatIfResult, check: whatif.PhysicsCheck | None):
+def tgamma_bars(res: whatif.WhatIfResult, check: whatif.PhysicsCheck | None):
     """Tγ per wheel with ± 1 std error bars, regime colours and the regime limits."""
     w = res.wheels.copy()
     w["regime_label"] = w["regime"].map(REGIME_LABELS)
     w["lo"] = w["tgamma_n"] - w["tgamma_std_n"]
     w["hi"] = w["tgamma_n"] + w["tgamma_std_n"]
-    w["wheel_rail"] = w["wheel"]
-    order = list(w["wheel_rail"])
+    w["tgamma_physics_n"] = (check.wheels["tgamma_physics_n"].to_numpy()
+                             if check is not None and check.converged else np.nan)
+    w["source"] = "reference physics"
     fn = load_damage_function(res.rail_grade)
-    limits = pd.DataFrame({"tgamma": [fn.onset_tgamma_n, fn.zero_crossing_tgamma_n,
-                                      fn.severe_wear_tgamma_n],
-                           "what": [f"RCF from {fn.onset_tgamma_n:.0f} N",
-                                    f"wear from {fn.zero_crossing_tgamma_n:.0f} N",
-                                    f"severe wear from {fn.severe_wear_tgamma_n:.0f} N"]})
-    x = alt.X("wheel_rail:N", sort=order,
-              title="wheel: bogie (1 leads), axle (1 leads), side (l = left, r = right rail)",
-              axis=alt.Axis(labelAngle=0, labelOverlap=False))
-    bars = alt.Chart(w).mark_bar().encode(
-        x=x, y=alt.Y("tgamma_n:Q", title="Tγ [N]"),
-        fill=alt.Fill("regime_label:N", scale=regime_scale(),
-                      legend=alt.Legend(title=f"regime ({res.rail_grade} rail)",
-                                        orient="right")),
-        tooltip=[alt.Tooltip("wheel:N"), alt.Tooltip("tgamma_n:Q", title="Tγ [N]", format=".1f"),
-                 alt.Tooltip("tgamma_std_n:Q", title="± std [N]", format=".1f")])
-    err = alt.Chart(w).mark_errorbar(ticks=True, color="black").encode(
-        x=x, y=alt.Y("lo:Q", title="Tγ [N]"), y2="hi:Q")
-    rules = alt.Chart(limits).mark_rule(color="#555").encode(
-        y="tgamma:Q", strokeDash=alt.StrokeDash(
-            "what:N", title="regime limits",
-            scale=alt.Scale(domain=list(limits["what"]), range=[[2, 2], [6, 3], [10, 2]])))
-    layers = [bars, err, rules]
-    if check is not None and check.converged:
-        p = check.wheels.copy()
-        p["wheel_rail"] = order
-        p["source"] = "reference physics"
-        layers.append(alt.Chart(p).mark_point(shape="diamond", size=80, filled=True,
-                                              color="black").encode(
-            x=x, y="tgamma_physics_n:Q",
-            shape=alt.Shape("source:N", legend=alt.Legend(title=None, orient="top")),
-            tooltip=[alt.Tooltip("tgamma_physics_n:Q", title="physics Tγ [N]", format=".1f")]))
-    return alt.layer(*layers).properties(
-        height=380, title="Tγ per wheel, ± 1 standard deviation of the ensemble (error bars)")
+    limits = [{"tgamma": fn.onset_tgamma_n, "what": f"RCF from {fn.onset_tgamma_n:.0f} N"},
+              {"tgamma": fn.zero_crossing_tgamma_n,
+               "what": f"wear from {fn.zero_crossing_tgamma_n:.0f} N"},
+              {"tgamma": fn.severe_wear_tgamma_n,
+               "what": f"severe wear from {fn.severe_wear_tgamma_n:.0f} N"}]
+    x = {"field": "wheel", "type": "nominal", "sort": list(w["wheel"]),
+         "title": "wheel: bogie (1 leads), axle (1 leads), side (l = left, r = right rail)",
+         "axis": {"labelAngle": 0, "labelOverlap": False}}
+    spec = {"height": 380,
+            "title": "Tγ per wheel, ± 1 standard deviation of the ensemble (error bars)",
+            "layer": [
+                {"mark": "bar",
+                 "encoding": {"x": x, "y": _q("tgamma_n", "Tγ [N]"),
+                              "fill": {"field": "regime_label", "type": "nominal",
+                                       "scale": _regime_scale(),
+                                       "legend": {"title": f"regime ({res.rail_grade} rail)",
+                                                  "orient": "right"}},
+                              "tooltip": [_tip("wheel", "wheel"),
+                                          _tip("tgamma_n", "Tγ [N]", ".1f", "quantitative"),
+                                          _tip("tgamma_std_n", "± std [N]", ".1f",
+                                               "quantitative")]}},
+                {"mark": {"type": "errorbar", "ticks": True, "color": "black"},
+                 "encoding": {"x": x, "y": _q("lo", "Tγ [N]"), "y2": {"field": "hi"}}},
+                {"data": {"values": limits}, "mark": {"type": "rule", "color": "#555"},
+                 "encoding": {"y": _q("tgamma"),
+                              "strokeDash": {"field": "what", "type": "nominal",
+                                             "title": "regime limits",
+                                             "scale": {"domain": [r["what"] for r in limits],
+                                                       "range": [[2, 2], [6, 3], [10, 2]]}}}},
+                {"transform": [{"filter": "isValid(datum.tgamma_physics_n)"}],
+                 "mark": {"type": "point", "shape": "diamond", "size": 80, "filled": True,
+                          "color": "black"},
+                 "encoding": {"x": x, "y": _q("tgamma_physics_n"),
+                              "shape": {"field": "source", "type": "nominal",
+                                        "legend": {"title": None, "orient": "top"}},
+                              "tooltip": [_tip("tgamma_physics_n", "physics Tγ [N]", ".1f",
+                                               "quantitative")]}}]}
+    return w.drop(columns=["high_low"]), spec
 
 
-def sweep_charts(sw: whatif.Sweep):
-    """Tγ per wheel and the per-rail RCF per 100 MGT against the swept input."""
+def _bands_layer(grade, bottom, top) -> dict:
+    """The Table 1 bands of the grade as full-width rectangles between bottom and top."""
+    b = table1_bands(grade)
+    values = [{"lo": float(np.clip(r.lower * 1e6, bottom, top)),
+               "hi": float(np.clip(r.upper * 1e6, bottom, top)), "label": r.label}
+              for r in b.itertuples()]
+    return {"data": {"values": values}, "mark": "rect",
+            "encoding": {"y": _q("lo", RCF_TITLE, scale=_rcf_scale(grade, bottom, top),
+                                 axis=rcf_axis(bottom, top)),
+                         "y2": {"field": "hi"},
+                         "fill": {"field": "label", "type": "nominal",
+                                  "title": [f"Table 1 class ({grade} rail):",
+                                            "crack per 100 MGT"],
+                                  "scale": {"domain": list(BAND_LABELS)[::-1],
+                                            "range": list(BAND_COLOURS)[::-1]},
+                                  "legend": {"labelLimit": 260, "symbolType": "square"}}}}
+
+
+def _rcf_scale(grade, bottom, top) -> dict:
+    light = float(table1_bands(grade)["upper"].iloc[1]) * 1e6
+    return {"type": "symlog", "constant": light, "domain": [bottom, top], "nice": False}
+
+
+def sweep_views(sw: whatif.Sweep):
+    """(data, spec) of Tγ per wheel and of the per-rail RCF per 100 MGT against the input."""
     w = sw.wheels.copy()
     w["wheelset"] = [f"bogie {x[0]}, axle {x[1]}" for x in w["wheel"]]
     w["rail_title"] = w["rail"] + " rail wheels"
     w["domain"] = np.where(w["out_of_domain"], "outside", "inside")
-    x = alt.X("value:Q", title=sw.label)
-    base = alt.Chart(w).encode(x=x)
-    lines = base.mark_line(point=alt.OverlayMarkDef(size=18)).encode(
-        y=alt.Y("tgamma_n:Q", title="Tγ [N]"),
-        color=alt.Color("wheelset:N", title="wheelset (bogie, axle)",
-                        scale=alt.Scale(scheme="dark2")),
-        tooltip=["wheel:N", alt.Tooltip("value:Q", title=sw.label),
-                 alt.Tooltip("tgamma_n:Q", title="Tγ [N]", format=".1f"),
-                 alt.Tooltip("regime:N"), alt.Tooltip("domain:N", title="surrogate domain")])
-    layers = [lines]
-    if "tgamma_physics_n" in w:
-        layers.append(base.mark_point(shape="diamond", filled=True, size=30, opacity=0.8)
-                      .encode(y="tgamma_physics_n:Q", color="wheelset:N"))
-    ood = w[w["out_of_domain"]]
-    if len(ood):
-        layers.append(alt.Chart(ood).mark_point(shape="cross", size=70, color="red").encode(
-            x=x, y="tgamma_n:Q"))
-    tg = alt.layer(*layers, data=w).properties(height=260, width=330).facet(
-        column=alt.Column("rail_title:N", title=None)).properties(
-        title="Tγ per wheel (× marks a value outside the surrogate's domain; ◆ physics)")
+    if "tgamma_physics_n" not in w:
+        w["tgamma_physics_n"] = np.nan
+    x = _q("value", sw.label)
+    tg = {"title": "Tγ per wheel (× marks a value outside the surrogate's domain; ◆ physics)",
+          "facet": {"column": {"field": "rail_title", "type": "nominal", "title": None}},
+          "spec": {"width": 330, "height": 260, "layer": [
+              {"mark": {"type": "line", "point": {"size": 18}},
+               "encoding": {"x": x, "y": _q("tgamma_n", "Tγ [N]"),
+                            "color": {"field": "wheelset", "type": "nominal",
+                                      "title": "wheelset (bogie, axle)",
+                                      "scale": {"scheme": "dark2"}},
+                            "tooltip": [_tip("wheel", "wheel"),
+                                        _tip("value", sw.label, None, "quantitative"),
+                                        _tip("tgamma_n", "Tγ [N]", ".1f", "quantitative"),
+                                        _tip("regime", "regime"),
+                                        _tip("domain", "surrogate domain")]}},
+              {"transform": [{"filter": "isValid(datum.tgamma_physics_n)"}],
+               "mark": {"type": "point", "shape": "diamond", "filled": True, "size": 30,
+                        "opacity": 0.8},
+               "encoding": {"x": x, "y": _q("tgamma_physics_n"),
+                            "color": {"field": "wheelset", "type": "nominal"}}},
+              {"transform": [{"filter": "datum.out_of_domain"}],
+               "mark": {"type": "point", "shape": "cross", "size": 70, "color": "red"},
+               "encoding": {"x": x, "y": _q("tgamma_n")}}]}}
     r = sw.rails.copy()
     r["rcf_e6"] = r["rcf_per_100mgt"] * 1e6
     bottom, top = rcf_axis_limits(r["rcf_per_100mgt"], sw.rail_grade)
     r["rcf_plot"] = r["rcf_e6"].clip(lower=bottom, upper=top)
-    rcf = alt.layer(*bands_layers(sw.rail_grade, bottom, top),
-                    alt.Chart(r).mark_line(point=True).encode(
-                        x=x, y=alt.Y("rcf_plot:Q", title="RCF index per 100 MGT [×10⁻⁶]",
-                                     scale=rcf_scale(sw.rail_grade, bottom, top),
-                                     axis=alt.Axis(values=rcf_ticks(bottom, top),
-                                                   labelOverlap=False)),
-                        stroke=rail_stroke(),
-                        tooltip=["rail:N", alt.Tooltip("value:Q", title=sw.label),
-                                 alt.Tooltip("rcf_e6:Q", title="RCF per 100 MGT [×10⁻⁶]",
-                                             format=".2f"), "severity:N"]))
-    if "rcf_per_100mgt_physics" in r:
-        r["rcf_phys"] = (r["rcf_per_100mgt_physics"] * 1e6).clip(lower=bottom, upper=top)
-        rcf = alt.layer(rcf, alt.Chart(r).mark_point(shape="diamond", filled=True, size=40)
-                        .encode(x=x, y="rcf_phys:Q", stroke=rail_stroke(), fill=rail_fill()))
-    rcf = rcf.properties(height=320, width=760,
-                         title="RCF per 100 MGT on each rail, as traffic of this locomotive "
-                               "alone (wear below the axis drawn at it)")
-    return tg, rcf
+    r["rcf_phys"] = ((r["rcf_per_100mgt_physics"] * 1e6).clip(lower=bottom, upper=top)
+                     if "rcf_per_100mgt_physics" in r else np.nan)
+    stroke = {"field": "rail", "type": "nominal", "title": "rail", "scale": _rail_scale()}
+    rcf = {"width": 760, "height": 320,
+           "title": "RCF per 100 MGT on each rail, as traffic of this locomotive alone "
+                    "(wear below the axis drawn at it)",
+           "layer": [
+               _bands_layer(sw.rail_grade, bottom, top),
+               {"mark": {"type": "line", "point": True},
+                "encoding": {"x": x,
+                             "y": _q("rcf_plot", RCF_TITLE,
+                                     scale=_rcf_scale(sw.rail_grade, bottom, top),
+                                     axis=rcf_axis(bottom, top)),
+                             "stroke": stroke, "color": stroke,
+                             "tooltip": [_tip("rail", "rail"),
+                                         _tip("value", sw.label, None, "quantitative"),
+                                         _tip("rcf_e6", "RCF per 100 MGT [×10⁻⁶]", ".2f",
+                                              "quantitative"),
+                                         _tip("severity", "Table 1 class")]}},
+               {"transform": [{"filter": "isValid(datum.rcf_phys)"}],
+                "mark": {"type": "point", "shape": "diamond", "filled": True, "size": 40},
+                "encoding": {"x": x, "y": _q("rcf_phys", RCF_TITLE, axis=rcf_axis(bottom, top)),
+                             "color": {"field": "rail", "type": "nominal", "title": "rail",
+                                       "scale": _rail_scale()}}}]}
+    return (w.drop(columns=["high_low"]), tg), (r.drop(columns=["high_low"]), rcf)
 
 
 def page_whatif() -> None:
@@ -424,14 +491,16 @@ def page_whatif() -> None:
                                 "locomotive at this condition (the sum of the rail's six "
                                 "wheels per pass, per MGT of the locomotive's 136 t), and "
                                 "its Table 1 class; negative: wear removes cracks")
-        st.altair_chart(plan_view_chart(res), width="stretch", key="wi_plan_chart")
+        data, spec = plan_view(res)
+        st.vega_lite_chart(data, spec, width="stretch", key="wi_plan_chart")
         check = None
         if st.button("Check the surrogate against the reference physics", key="wi_check"):
             st.session_state["wi_checked"] = (cond, grade)
         if st.session_state.get("wi_checked") == (cond, grade):
             with st.spinner("Solving the locomotive's steady state ..."):
                 check = cached_check(cond, grade, "")
-        st.altair_chart(tgamma_bar_chart(res, check), width="stretch", key="wi_bar_chart")
+        data, spec = tgamma_bars(res, check)
+        st.vega_lite_chart(data, spec, width="stretch", key="wi_bar_chart")
         if check is not None:
             if check.converged:
                 st.success(f"Reference physics: surrogate − physics at most "
@@ -491,9 +560,9 @@ def whatif_sweep(cond: tuple, grade: str) -> None:
     if n_out:
         st.warning(f"{n_out} of {len(sw.values)} values lie outside the surrogate's training "
                    "domain (marked ×).", icon="⚠️")
-    tg, rcf = sweep_charts(sw)
-    st.altair_chart(tg, key="sw_tg_chart")
-    st.altair_chart(rcf, key="sw_rcf_chart")
+    (tg_data, tg), (rcf_data, rcf) = sweep_views(sw)
+    st.vega_lite_chart(tg_data, tg, key="sw_tg_chart")
+    st.vega_lite_chart(rcf_data, rcf, key="sw_rcf_chart")
     st.download_button("Download the sweep (CSV, per wheel and value)",
                        sw.wheels.to_csv(index=False, float_format="%.6g").encode(),
                        file_name=f"sweep_{var}.csv", mime="text/csv", key="sw_download")
@@ -505,14 +574,10 @@ def rcf_scale(grade, bottom, top):
     return alt.Scale(type="symlog", constant=light, domain=[bottom, top], nice=False)
 
 
-def rail_stroke():
+def rail_stroke(orient="bottom"):
     return alt.Stroke("rail:N", title="rail",
-                      scale=alt.Scale(domain=list(RAIL_COLOURS), range=list(RAIL_COLOURS.values())))
-
-
-def rail_fill():
-    return alt.Fill("rail:N", legend=None,
-                    scale=alt.Scale(domain=list(RAIL_COLOURS), range=list(RAIL_COLOURS.values())))
+                      scale=alt.Scale(domain=list(RAIL_COLOURS), range=list(RAIL_COLOURS.values())),
+                      legend=alt.Legend(orient=orient, direction="horizontal", titleOrient="left"))
 
 
 def bands_layers(grade, bottom, top):
@@ -521,17 +586,29 @@ def bands_layers(grade, bottom, top):
     b["lo"] = (b["lower"] * 1e6).clip(lower=bottom, upper=top)
     b["hi"] = (b["upper"] * 1e6).clip(lower=bottom, upper=top)
     rect = alt.Chart(b).mark_rect(opacity=1.0).encode(
-        y=alt.Y("lo:Q", scale=rcf_scale(grade, bottom, top), axis=None), y2="hi:Q",
+        y=alt.Y("lo:Q", scale=rcf_scale(grade, bottom, top), axis=alt.Axis(**rcf_axis(bottom, top)),
+                title=RCF_TITLE), y2="hi:Q",
         fill=alt.Fill("label:N", title=[f"Table 1 class ({grade} rail):", "crack per 100 MGT"],
                       scale=alt.Scale(domain=list(BAND_LABELS)[::-1],
                                       range=list(BAND_COLOURS)[::-1]),
-                      legend=alt.Legend(orient="right", symbolType="square", labelLimit=260)))
+                      legend=alt.Legend(orient="top", direction="horizontal", labelLimit=260,
+                                        symbolType="square", titleOrient="left")))
     return [rect]
 
 
 def rcf_ticks(bottom, top):
     return [v for v in (-100, -50, -20, -10, -5, -2, -1, 0, 1, 2, 5, 10, 20, 50, 100)
             if bottom <= v <= top]
+
+
+#: The title of an RCF-per-100-MGT axis (symmetric log: linear within ± the light bound).
+RCF_TITLE = ["RCF index per 100 MGT [×10⁻⁶]", "(linear near 0, log beyond)"]
+
+
+def rcf_axis(bottom, top) -> dict:
+    """The axis of an RCF-per-100-MGT scale: every layer of a chart gets the same one (Vega-
+    Lite merges the layers' axes; one without ticks would drop them)."""
+    return {"values": rcf_ticks(bottom, top), "labelOverlap": False}
 
 
 def chainage_range(seg: pd.DataFrame, key: str) -> tuple[float, float]:
@@ -563,7 +640,8 @@ def route_charts(seg: pd.DataFrame, plan: pd.DataFrame | None, grade: str, *, se
     lo, hi = float(d["start_m"].min()) / 1e3, float(d["end_m"].max()) / 1e3
     xs = alt.Scale(domain=[lo, hi], nice=False)
     stroke = rail_stroke() if series == "rail" else alt.Stroke(
-        "scenario:N", title="scenario", scale=alt.Scale(range=["#1f4e9a", "#d9480f"]))
+        "scenario:N", title="scenario", scale=alt.Scale(range=["#1f4e9a", "#d9480f"]),
+        legend=alt.Legend(orient="bottom", direction="horizontal", titleOrient="left"))
     tips = [alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
             alt.Tooltip(f"{series}:N"),
             alt.Tooltip("rcf_e6:Q", title="RCF per 100 MGT [×10⁻⁶]", format=".2f")]
@@ -573,8 +651,7 @@ def route_charts(seg: pd.DataFrame, plan: pd.DataFrame | None, grade: str, *, se
     lines = alt.Chart(d).mark_line(interpolate="step-after", strokeWidth=1.1).encode(
         x=alt.X("km:Q", title="chainage [km]", scale=xs),
         y=alt.Y("rcf_plot:Q", scale=rcf_scale(grade, bottom, top),
-                axis=alt.Axis(values=rcf_ticks(bottom, top), labelOverlap=False),
-                title=["RCF index per 100 MGT [×10⁻⁶]", "(linear near 0, log beyond)"]),
+                axis=alt.Axis(**rcf_axis(bottom, top)), title=RCF_TITLE),
         stroke=stroke, tooltip=tips)
     layers = [*bands_layers(grade, bottom, top), lines]
     if plan is not None and len(plan):
@@ -587,14 +664,16 @@ def route_charts(seg: pd.DataFrame, plan: pd.DataFrame | None, grade: str, *, se
         p["what"] = "grinding site (heavy RCF within the horizon)"
         p["due"] = [f"{x:.1f} MGT" for x in p["due_mgt"]]
         layers.append(alt.Chart(p).mark_rule(strokeWidth=6, color="black").encode(
-            x="a:Q", x2="b:Q", y="y:Q",
+            x="a:Q", x2="b:Q",
+            y=alt.Y("y:Q", scale=rcf_scale(grade, bottom, top), title=RCF_TITLE,
+                    axis=alt.Axis(**rcf_axis(bottom, top))),
             strokeOpacity=alt.StrokeOpacity("what:N", title=None,
                                             legend=alt.Legend(orient="top")),
             tooltip=[alt.Tooltip("site:Q"), alt.Tooltip("rail:N"),
                      alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
                      alt.Tooltip("end_m:Q", title="to [m]", format=".0f"),
                      alt.Tooltip("due:N", title="heavy RCF after")]))
-    upper = alt.layer(*layers).properties(height=400, title=title)
+    upper = alt.layer(*layers).properties(height=420, title=title)
     k = d.drop_duplicates("start_m")[["start_m", "curvature_1_m"]].copy()
     k["km"] = k["start_m"] / 1e3
     k["k"] = k["curvature_1_m"] * 1e3
@@ -987,9 +1066,12 @@ def state_chart(state: pd.DataFrame, inspections: pd.DataFrame, grade: str):
     top = max(4.0, float(d["crack_depth_mm"].max()) * 1.1 if len(d) else 4.0)
     bands = pd.DataFrame({"lo": [0.0, 0.5, 1.0, 3.0], "hi": [0.5, 1.0, 3.0, top],
                           "label": list(BAND_LABELS[1:])})
+    depth_axis = alt.Axis(values=[0, 0.5, 1, 2, 3, 5, 10, 20], labelOverlap=False, format="~g")
+    depth_title = ["predicted crack depth [mm]", "(2 mm × Miner sum)"]
     rect = alt.Chart(bands).mark_rect().encode(
         y=alt.Y("lo:Q", scale=alt.Scale(type="symlog", constant=0.5, domain=[0, top],
-                                        nice=False), axis=None), y2="hi:Q",
+                                        nice=False), axis=depth_axis, title=depth_title),
+        y2="hi:Q",
         fill=alt.Fill("label:N", title="Table 1 class (crack depth)",
                       scale=alt.Scale(domain=list(BAND_LABELS[1:])[::-1],
                                       range=list(BAND_COLOURS[1:])[::-1]),
@@ -997,10 +1079,10 @@ def state_chart(state: pd.DataFrame, inspections: pd.DataFrame, grade: str):
     zoom = alt.selection_interval(bind="scales", encodings=["x"])
     lines = alt.Chart(d).mark_line(interpolate="step-after", strokeWidth=1.1).encode(
         x=alt.X("km:Q", title="chainage [km]", scale=alt.Scale(nice=False)),
-        y=alt.Y("crack_depth_mm:Q", title=["predicted crack depth [mm]", "(2 mm × Miner sum)"],
+        y=alt.Y("crack_depth_mm:Q", title=depth_title,
                 scale=alt.Scale(type="symlog", constant=0.5, domain=[0, top], nice=False),
-                axis=alt.Axis(values=[0, 0.5, 1, 2, 3, 5, 10, 20], labelOverlap=False)),
-        stroke=rail_stroke(),
+                axis=depth_axis),
+        stroke=rail_stroke("right"),
         tooltip=[alt.Tooltip("start_m:Q", title="from [m]", format=".0f"), "rail:N",
                  alt.Tooltip("crack_depth_mm:Q", title="depth [mm]", format=".2f"),
                  alt.Tooltip("state_severity:N", title="class"),
@@ -1016,7 +1098,7 @@ def state_chart(state: pd.DataFrame, inspections: pd.DataFrame, grade: str):
         i["what"] = "inspection, " + i["rail"].astype(str) + " rail"
         layers.append(alt.Chart(i).mark_point(filled=True, size=50, color="black",
                                               opacity=0.9).encode(
-            x="km:Q", y="depth_mm:Q",
+            x="km:Q", y=alt.Y("depth_mm:Q", title=depth_title, axis=depth_axis),
             shape=alt.Shape("what:N", title="inspected crack",
                             scale=alt.Scale(domain=["inspection, left rail",
                                                     "inspection, right rail"],
