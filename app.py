@@ -26,7 +26,6 @@ import threading
 from collections import OrderedDict
 from pathlib import Path
 
-import altair as alt
 import numpy as np
 import pandas as pd
 import streamlit as st
@@ -60,7 +59,6 @@ REGIME_LABELS = {"none": "none", "rcf": "RCF (crack growth)", "wear": "wear",
 SEVERITY_COLOURS = dict(zip(SEVERITY_LEVELS, BAND_COLOURS, strict=True))
 GRADE_LABELS = {"premium": "premium (R370CrHT)", "normal": "normal (R260)"}
 
-alt.data_transformers.disable_max_rows()
 
 
 # ================================================================================== caching
@@ -240,9 +238,9 @@ def whatif_inputs():
             None if force is None else float(force)), grade
 
 
-# The what-if charts are Vega-Lite specs written as dicts (st.vega_lite_chart): they are
-# redrawn on every input change, and building them with altair took ~0.5 s a page on two
-# busy cores (its schema objects and validation), a dict takes microseconds.
+# The charts are Vega-Lite specs written as dicts (st.vega_lite_chart, the data as an Arrow
+# table): altair (what Streamlit ships) built and validated the what-if charts in ~0.5 s a
+# rerun and the 120 km route chart in ~1.4 s on two busy cores; a dict takes microseconds.
 def _q(field, title=None, **kw):
     return {"field": field, "type": "quantitative", **({"title": title} if title else {}), **kw}
 
@@ -369,7 +367,7 @@ def tgamma_bars(res: whatif.WhatIfResult, check: whatif.PhysicsCheck | None):
     return w.drop(columns=["high_low"]), spec
 
 
-def _bands_layer(grade, bottom, top) -> dict:
+def _bands_layer(grade, bottom, top, legend=None) -> dict:
     """The Table 1 bands of the grade as full-width rectangles between bottom and top."""
     b = table1_bands(grade)
     values = [{"lo": float(np.clip(r.lower * 1e6, bottom, top)),
@@ -384,7 +382,8 @@ def _bands_layer(grade, bottom, top) -> dict:
                                             "crack per 100 MGT"],
                                   "scale": {"domain": list(BAND_LABELS)[::-1],
                                             "range": list(BAND_COLOURS)[::-1]},
-                                  "legend": {"labelLimit": 260, "symbolType": "square"}}}}
+                                  "legend": {"labelLimit": 260, "symbolType": "square",
+                                             **(legend or {})}}}}
 
 
 def _rcf_scale(grade, bottom, top) -> dict:
@@ -564,38 +563,11 @@ def whatif_sweep(cond: tuple, grade: str) -> None:
     st.vega_lite_chart(tg_data, tg, key="sw_tg_chart")
     st.vega_lite_chart(rcf_data, rcf, key="sw_rcf_chart")
     st.download_button("Download the sweep (CSV, per wheel and value)",
-                       sw.wheels.to_csv(index=False, float_format="%.6g").encode(),
+                       lambda: sw.wheels.to_csv(index=False, float_format="%.6g").encode(),
                        file_name=f"sweep_{var}.csv", mime="text/csv", key="sw_download")
 
 
 # ============================================================================= scan charts
-def rcf_scale(grade, bottom, top):
-    light = table1_bands(grade)["upper"].iloc[1] * 1e6
-    return alt.Scale(type="symlog", constant=light, domain=[bottom, top], nice=False)
-
-
-def rail_stroke(orient="bottom"):
-    return alt.Stroke("rail:N", title="rail",
-                      scale=alt.Scale(domain=list(RAIL_COLOURS), range=list(RAIL_COLOURS.values())),
-                      legend=alt.Legend(orient=orient, direction="horizontal", titleOrient="left"))
-
-
-def bands_layers(grade, bottom, top):
-    """The Table 1 bands of the grade as full-width rectangles between ``bottom`` and ``top``."""
-    b = table1_bands(grade)
-    b["lo"] = (b["lower"] * 1e6).clip(lower=bottom, upper=top)
-    b["hi"] = (b["upper"] * 1e6).clip(lower=bottom, upper=top)
-    rect = alt.Chart(b).mark_rect(opacity=1.0).encode(
-        y=alt.Y("lo:Q", scale=rcf_scale(grade, bottom, top), axis=alt.Axis(**rcf_axis(bottom, top)),
-                title=RCF_TITLE), y2="hi:Q",
-        fill=alt.Fill("label:N", title=[f"Table 1 class ({grade} rail):", "crack per 100 MGT"],
-                      scale=alt.Scale(domain=list(BAND_LABELS)[::-1],
-                                      range=list(BAND_COLOURS)[::-1]),
-                      legend=alt.Legend(orient="top", direction="horizontal", labelLimit=260,
-                                        symbolType="square", titleOrient="left")))
-    return [rect]
-
-
 def rcf_ticks(bottom, top):
     return [v for v in (-100, -50, -20, -10, -5, -2, -1, 0, 1, 2, 5, 10, 20, 50, 100)
             if bottom <= v <= top]
@@ -626,68 +598,95 @@ def in_range(frame: pd.DataFrame, rng) -> pd.DataFrame:
     return frame[(frame["end_m"] > rng[0]) & (frame["start_m"] < rng[1])]
 
 
-def route_charts(seg: pd.DataFrame, plan: pd.DataFrame | None, grade: str, *, series="rail",
-                 title=""):
-    """RCF per 100 MGT along the route over the Table 1 bands (symmetric log, as the scan's
-    rcf_along_route.png) with the grinding sites on top; and the curvature below."""
+def _values(frame: pd.DataFrame) -> list:
+    """Rows for a spec's inline data (JSON: NaN and inf as null, dates as ISO text)."""
+    out = []
+    for rec in frame.to_dict("records"):
+        row = {}
+        for k, v in rec.items():
+            if isinstance(v, dt.date | pd.Timestamp):
+                v = None if pd.isna(v) else v.isoformat()[:10]
+            elif isinstance(v, float | np.floating):
+                v = float(v) if np.isfinite(v) else None
+            elif isinstance(v, np.integer):
+                v = int(v)
+            row[k] = v
+        out.append(row)
+    return out
+
+
+_LEGEND_ROW = {"direction": "horizontal", "titleOrient": "left"}
+
+
+def route_views(seg: pd.DataFrame, plan: pd.DataFrame | None, grade: str, *, series="rail",
+                title=""):
+    """(data, spec) of RCF per 100 MGT along the route over the Table 1 bands (symmetric log,
+    as the scan's rcf_along_route.png) with the grinding sites on top, and of the curvature."""
     bottom, top = rcf_axis_limits(seg["rcf_per_100mgt"], grade)
-    d = seg.copy()
+    cols = ["start_m", series, "rcf_per_100mgt", "curvature_1_m"]
+    if series == "rail":
+        cols += ["severity", "mgt_to_heavy"]
+    d = seg[cols].copy()
     d.attrs = {}
     d["km"] = d["start_m"] / 1e3
     d["rcf_e6"] = d["rcf_per_100mgt"] * 1e6
     d["rcf_plot"] = d["rcf_e6"].clip(lower=bottom)
     d[series] = d[series].astype(str)
-    lo, hi = float(d["start_m"].min()) / 1e3, float(d["end_m"].max()) / 1e3
-    xs = alt.Scale(domain=[lo, hi], nice=False)
-    stroke = rail_stroke() if series == "rail" else alt.Stroke(
-        "scenario:N", title="scenario", scale=alt.Scale(range=["#1f4e9a", "#d9480f"]),
-        legend=alt.Legend(orient="bottom", direction="horizontal", titleOrient="left"))
-    tips = [alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
-            alt.Tooltip(f"{series}:N"),
-            alt.Tooltip("rcf_e6:Q", title="RCF per 100 MGT [×10⁻⁶]", format=".2f")]
+    if "mgt_to_heavy" in d:
+        d["severity"] = d["severity"].astype(str)
+        d["mgt_to_heavy"] = d["mgt_to_heavy"].replace(np.inf, np.nan)
+    lo, hi = float(seg["start_m"].min()) / 1e3, float(seg["end_m"].max()) / 1e3
+    x = _q("km", "chainage [km]", scale={"domain": [lo, hi], "nice": False})
+    yscale, axis = _rcf_scale(grade, bottom, top), rcf_axis(bottom, top)
     if series == "rail":
-        tips += [alt.Tooltip("severity:N"), alt.Tooltip("mgt_to_heavy:Q",
-                                                        title="MGT to heavy", format=".1f")]
-    lines = alt.Chart(d).mark_line(interpolate="step-after", strokeWidth=1.1).encode(
-        x=alt.X("km:Q", title="chainage [km]", scale=xs),
-        y=alt.Y("rcf_plot:Q", scale=rcf_scale(grade, bottom, top),
-                axis=alt.Axis(**rcf_axis(bottom, top)), title=RCF_TITLE),
-        stroke=stroke, tooltip=tips)
-    layers = [*bands_layers(grade, bottom, top), lines]
+        stroke = {"field": "rail", "type": "nominal", "title": "rail", "scale": _rail_scale()}
+    else:
+        stroke = {"field": "scenario", "type": "nominal", "title": "scenario",
+                  "scale": {"range": ["#1f4e9a", "#d9480f"]}}
+    stroke["legend"] = {"orient": "bottom", **_LEGEND_ROW}
+    tips = [_tip("start_m", "from [m]", ".0f", "quantitative"), _tip(series, series),
+            _tip("rcf_e6", "RCF per 100 MGT [×10⁻⁶]", ".2f", "quantitative")]
+    if series == "rail":
+        tips += [_tip("severity", "Table 1 class"),
+                 _tip("mgt_to_heavy", "MGT to heavy (empty: never)", ".1f", "quantitative")]
+    layers = [_bands_layer(grade, bottom, top, legend={"orient": "top", **_LEGEND_ROW}),
+              {"mark": {"type": "line", "interpolate": "step-after", "strokeWidth": 1.1},
+               "encoding": {"x": x, "y": _q("rcf_plot", RCF_TITLE, scale=yscale, axis=axis),
+                            "stroke": stroke, "tooltip": tips}}]
     if plan is not None and len(plan):
-        p = plan.copy()
-        p.attrs = {}
+        p = plan[["site", "rail", "start_m", "end_m", "due_mgt"]].copy()
         p["a"] = p["start_m"].clip(lower=lo * 1e3) / 1e3
         p["b"] = p["end_m"].clip(upper=hi * 1e3) / 1e3
         p = p[p["b"] > p["a"]]
+        p["rail"] = p["rail"].astype(str)
         p["y"] = top / 1.3
         p["what"] = "grinding site (heavy RCF within the horizon)"
-        p["due"] = [f"{x:.1f} MGT" for x in p["due_mgt"]]
-        layers.append(alt.Chart(p).mark_rule(strokeWidth=6, color="black").encode(
-            x="a:Q", x2="b:Q",
-            y=alt.Y("y:Q", scale=rcf_scale(grade, bottom, top), title=RCF_TITLE,
-                    axis=alt.Axis(**rcf_axis(bottom, top))),
-            strokeOpacity=alt.StrokeOpacity("what:N", title=None,
-                                            legend=alt.Legend(orient="top")),
-            tooltip=[alt.Tooltip("site:Q"), alt.Tooltip("rail:N"),
-                     alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
-                     alt.Tooltip("end_m:Q", title="to [m]", format=".0f"),
-                     alt.Tooltip("due:N", title="heavy RCF after")]))
-    upper = alt.layer(*layers).properties(height=420, title=title)
-    k = d.drop_duplicates("start_m")[["start_m", "curvature_1_m"]].copy()
-    k["km"] = k["start_m"] / 1e3
+        p["due"] = [f"{v:.1f} MGT" for v in p["due_mgt"]]
+        layers.append({
+            "data": {"values": _values(p)},
+            "mark": {"type": "rule", "strokeWidth": 6, "color": "black"},
+            "encoding": {"x": _q("a"), "x2": {"field": "b"},
+                         "y": _q("y", RCF_TITLE, scale=yscale, axis=axis),
+                         "strokeOpacity": {"field": "what", "type": "nominal", "title": None,
+                                           "legend": {"orient": "top"}},
+                         "tooltip": [_tip("site", "site", None, "quantitative"),
+                                     _tip("rail", "rail"),
+                                     _tip("start_m", "from [m]", ".0f", "quantitative"),
+                                     _tip("end_m", "to [m]", ".0f", "quantitative"),
+                                     _tip("due", "heavy RCF after")]}})
+    upper = {"height": 470, "title": title, "layer": layers}
+    k = d.drop_duplicates("start_m")[["start_m", "km", "curvature_1_m"]].copy()
     k["k"] = k["curvature_1_m"] * 1e3
     lim = max(float(k["k"].abs().max()) * 1.15, 0.5) if len(k) else 0.5
-    lower = alt.Chart(k).mark_area(interpolate="step-after", color="#7f7f7f").encode(
-        x=alt.X("km:Q", title="chainage [km]", scale=xs),
-        y=alt.Y("k:Q", title=["1000/R", "[1/km]"],
-                scale=alt.Scale(domain=[-lim, lim])),
-        tooltip=[alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
-                 alt.Tooltip("k:Q", title="1000/R [1/km]", format=".2f")]).properties(
-        height=190, title=alt.TitleParams("Curvature: + right-hand curve (left rail high), "
-                                          "− left-hand (right rail high)", fontSize=12,
-                                          fontWeight="normal"))
-    return upper, lower
+    lower = {"height": 190,
+             "title": {"text": "Curvature: + right-hand curve (left rail high), − left-hand "
+                               "(right rail high)", "fontSize": 12, "fontWeight": "normal"},
+             "mark": {"type": "area", "interpolate": "step-after", "color": "#7f7f7f"},
+             "encoding": {"x": x, "y": _q("k", ["1000/R", "[1/km]"],
+                                          scale={"domain": [-lim, lim]}),
+                          "tooltip": [_tip("start_m", "from [m]", ".0f", "quantitative"),
+                                      _tip("k", "1000/R [1/km]", ".2f", "quantitative")]}}
+    return (d, upper), (k, lower)
 
 
 def segments_display(seg: pd.DataFrame) -> pd.DataFrame:
@@ -867,16 +866,16 @@ def show_scan(result, key: str) -> None:
                    delta=f"{g['length_m'] / 1e3:.2f} km within {g['horizon_mgt']:g} MGT",
                    delta_color="off")
     rng = chainage_range(seg, f"{key}_range")
-    upper, lower = route_charts(
+    (d_up, upper), (d_lo, lower) = route_views(
         in_range(seg, rng), in_range(plan, rng) if len(plan) else plan, grade,
         title=f"{summ['route'].get('file', summ['route']['name'])}: RCF damage per 100 MGT of "
               f"the {summ['train']['name']} train ({summ['train']['vehicles']} vehicles), "
               f"{grade} rail")
-    st.altair_chart(upper, width="stretch", key=f"{key}_chart")
-    st.altair_chart(lower, width="stretch", key=f"{key}_curvature")
+    st.vega_lite_chart(d_up, upper, width="stretch", key=f"{key}_chart")
+    st.vega_lite_chart(d_lo, lower, width="stretch", key=f"{key}_curvature")
     st.caption("Bands: the paper's Table 1 classes by the crack depth reached per 100 MGT; "
-               "below 0 wear dominates (drawn down to the axis). Narrow the chainage above "
-               "to read a stretch.")
+               "below 0 wear dominates (drawn down to the axis). Black bars along the top: "
+               "the grinding sites. Narrow the chainage above to read a stretch.")
     st.subheader("Segments")
     sev = st.multiselect("Show severity", list(SEVERITY_LEVELS),
                          default=["medium", "heavy", "severe"], key=f"{key}_severity")
@@ -888,14 +887,14 @@ def show_scan(result, key: str) -> None:
     st.dataframe(segments_display(shown), hide_index=True, column_config=SEGMENT_CONFIG,
                  height=300, key=f"{key}_segments")
     name = Path(str(summ["route"].get("file", "route"))).stem
-    st.download_button("Download segments (CSV)", csv_bytes(seg),
+    st.download_button("Download segments (CSV)", lambda: csv_bytes(seg),
                        file_name=f"{name}_segments.csv", mime="text/csv",
                        key=f"{key}_download_segments")
     st.subheader("Grinding plan")
     if len(plan):
         st.dataframe(plan_display(plan), hide_index=True, column_config=PLAN_CONFIG,
                      key=f"{key}_plan")
-        st.download_button("Download the grinding plan (CSV)", csv_bytes(plan),
+        st.download_button("Download the grinding plan (CSV)", lambda: csv_bytes(plan),
                            file_name=f"{name}_grinding_plan.csv", mime="text/csv",
                            key=f"{key}_download_plan")
     else:
@@ -997,24 +996,28 @@ def show_comparison(cmp_, ra) -> None:
                       "rcf_per_100mgt": f["rcf_per_100mgt_b"],
                       "curvature_1_m": f["curvature_1_m"]})])
     rng = chainage_range(long, "cmp_range")
-    upper, lower = route_charts(in_range(long, rng), None, grade, series="scenario",
-                                title=f"{rail} rail: RCF per 100 MGT, {la} and {lb}")
-    st.altair_chart(upper, width="stretch", key="cmp_chart")
+    (d_up, upper), (d_lo, lower) = route_views(
+        in_range(long, rng), None, grade, series="scenario",
+        title=f"{rail} rail: RCF per 100 MGT, {la} and {lb}")
+    st.vega_lite_chart(d_up, upper, width="stretch", key="cmp_chart")
     d = in_range(f, rng)[["start_m", "rcf_per_100mgt_diff"]].copy()
     d["km"] = d["start_m"] / 1e3
     d["diff"] = d["rcf_per_100mgt_diff"] * 1e6
-    d["sign"] = np.where(d["diff"] > 0, f"more RCF in {lb}", f"less RCF in {lb}")
-    diff_chart = alt.Chart(d).mark_bar().encode(
-        x=alt.X("km:Q", title="chainage [km]", scale=alt.Scale(nice=False)),
-        y=alt.Y("diff:Q", title=f"{lb} − {la} [×10⁻⁶ per 100 MGT]"),
-        color=alt.Color("sign:N", title=None,
-                        scale=alt.Scale(domain=[f"more RCF in {lb}", f"less RCF in {lb}"],
-                                        range=["#c62828", "#2e7d32"])),
-        tooltip=[alt.Tooltip("start_m:Q", title="from [m]", format=".0f"),
-                 alt.Tooltip("diff:Q", title="difference [×10⁻⁶]", format=".2f")]
-    ).properties(height=180, title=f"Difference on the {rail} rail ({lb} − {la})")
-    st.altair_chart(diff_chart, width="stretch", key="cmp_diff_chart")
-    st.altair_chart(lower, width="stretch", key="cmp_curvature")
+    more, less = f"more RCF in {lb}", f"less RCF in {lb}"
+    d["sign"] = np.where(d["diff"] > 0, more, less)
+    diff = {"height": 180, "title": f"Difference on the {rail} rail ({lb} − {la})",
+            "mark": "bar",
+            "encoding": {"x": _q("km", "chainage [km]", scale={"nice": False}),
+                         "y": _q("diff", f"{lb} − {la} [×10⁻⁶ per 100 MGT]"),
+                         "color": {"field": "sign", "type": "nominal", "title": None,
+                                   "scale": {"domain": [more, less],
+                                             "range": ["#c62828", "#2e7d32"]},
+                                   "legend": {"orient": "top"}},
+                         "tooltip": [_tip("start_m", "from [m]", ".0f", "quantitative"),
+                                     _tip("diff", "difference [×10⁻⁶]", ".2f",
+                                          "quantitative")]}}
+    st.vega_lite_chart(d, diff, width="stretch", key="cmp_diff_chart")
+    st.vega_lite_chart(d_lo, lower, width="stretch", key="cmp_curvature")
     changed = seg[seg["severity_change"] != 0].copy()
     with st.expander(f"Segments whose Table 1 class changes ({len(changed)})"):
         changed["rcf_a"] = changed["rcf_per_100mgt_a"] * 1e6
@@ -1035,7 +1038,7 @@ def show_comparison(cmp_, ra) -> None:
                          "mgt_to_heavy_b": st.column_config.NumberColumn(
                              f"MGT to heavy {lb}", format="%.1f")})
     st.download_button("Download the comparison (CSV, every segment)",
-                       cmp_.segments.to_csv(index=False, float_format="%.6g").encode(),
+                       lambda: cmp_.segments.to_csv(index=False, float_format="%.6g").encode(),
                        file_name="comparison.csv", mime="text/csv", key="cmp_download")
     cols = st.columns(2)
     for col, tag, label in ((cols[0], "a", la), (cols[1], "b", lb)):
@@ -1058,57 +1061,63 @@ def store_or_error():
         return url, None
 
 
-def state_chart(state: pd.DataFrame, inspections: pd.DataFrame, grade: str):
-    """Crack depth along the route per rail over the Table 1 depth bands, and inspections."""
-    d = state.copy()
+def state_view(state: pd.DataFrame, inspections: pd.DataFrame, grade: str):
+    """(data, spec): crack depth along the route per rail over the Table 1 depth bands, and
+    the inspections."""
+    d = state[["start_m", "rail", "crack_depth_mm", "state_severity", "last_ground"]].copy()
     d.attrs = {}
     d["km"] = d["start_m"] / 1e3
+    d["rail"] = d["rail"].astype(str)
     top = max(4.0, float(d["crack_depth_mm"].max()) * 1.1 if len(d) else 4.0)
-    bands = pd.DataFrame({"lo": [0.0, 0.5, 1.0, 3.0], "hi": [0.5, 1.0, 3.0, top],
-                          "label": list(BAND_LABELS[1:])})
-    depth_axis = alt.Axis(values=[0, 0.5, 1, 2, 3, 5, 10, 20], labelOverlap=False, format="~g")
-    depth_title = ["predicted crack depth [mm]", "(2 mm × Miner sum)"]
-    rect = alt.Chart(bands).mark_rect().encode(
-        y=alt.Y("lo:Q", scale=alt.Scale(type="symlog", constant=0.5, domain=[0, top],
-                                        nice=False), axis=depth_axis, title=depth_title),
-        y2="hi:Q",
-        fill=alt.Fill("label:N", title="Table 1 class (crack depth)",
-                      scale=alt.Scale(domain=list(BAND_LABELS[1:])[::-1],
-                                      range=list(BAND_COLOURS[1:])[::-1]),
-                      legend=alt.Legend(labelLimit=260)))
-    zoom = alt.selection_interval(bind="scales", encodings=["x"])
-    lines = alt.Chart(d).mark_line(interpolate="step-after", strokeWidth=1.1).encode(
-        x=alt.X("km:Q", title="chainage [km]", scale=alt.Scale(nice=False)),
-        y=alt.Y("crack_depth_mm:Q", title=depth_title,
-                scale=alt.Scale(type="symlog", constant=0.5, domain=[0, top], nice=False),
-                axis=depth_axis),
-        stroke=rail_stroke("right"),
-        tooltip=[alt.Tooltip("start_m:Q", title="from [m]", format=".0f"), "rail:N",
-                 alt.Tooltip("crack_depth_mm:Q", title="depth [mm]", format=".2f"),
-                 alt.Tooltip("state_severity:N", title="class"),
-                 alt.Tooltip("last_ground:T", title="last ground")]).add_params(zoom)
-    layers = [rect, lines]
+    scale = {"type": "symlog", "constant": 0.5, "domain": [0, top], "nice": False}
+    axis = {"values": [0, 0.5, 1, 2, 3, 5, 10, 20], "labelOverlap": False, "format": "~g"}
+    title = ["predicted crack depth [mm]", "(2 mm × Miner sum)"]
+    bands = [{"lo": lo_, "hi": hi_, "label": lab} for lo_, hi_, lab in
+             zip([0.0, 0.5, 1.0, 3.0], [0.5, 1.0, 3.0, top], BAND_LABELS[1:], strict=True)]
+    x = _q("km", "chainage [km]", scale={"nice": False})
+    layers = [
+        {"data": {"values": bands}, "mark": "rect",
+         "encoding": {"y": _q("lo", title, scale=scale, axis=axis), "y2": {"field": "hi"},
+                      "fill": {"field": "label", "type": "nominal",
+                               "title": "Table 1 class (crack depth)",
+                               "scale": {"domain": list(BAND_LABELS[1:])[::-1],
+                                         "range": list(BAND_COLOURS[1:])[::-1]},
+                               "legend": {"labelLimit": 260}}}},
+        {"mark": {"type": "line", "interpolate": "step-after", "strokeWidth": 1.1},
+         "encoding": {"x": x, "y": _q("crack_depth_mm", title, scale=scale, axis=axis),
+                      "stroke": {"field": "rail", "type": "nominal", "title": "rail",
+                                 "scale": _rail_scale()},
+                      "tooltip": [_tip("start_m", "from [m]", ".0f", "quantitative"),
+                                  _tip("rail", "rail"),
+                                  _tip("crack_depth_mm", "depth [mm]", ".2f", "quantitative"),
+                                  _tip("state_severity", "class"),
+                                  _tip("last_ground", "last ground", None, "temporal")]}}]
     if len(inspections):
-        i = inspections.copy()
-        i.attrs = {}
-        i["km"] = i["chainage_m"] / 1e3
-        depth = i["crack_depth_m"].astype(float) * 1e3 if "crack_depth_m" in i else np.nan
+        i = inspections[["date", "chainage_m", "rail", "method", "severity"]].copy()
+        depth = (inspections["crack_depth_m"].astype(float) * 1e3
+                 if "crack_depth_m" in inspections else pd.Series(np.nan, index=i.index))
         rep = {"none": 0.0, "light": 0.25, "medium": 0.75, "heavy": 2.0, "severe": top * 0.9}
         i["depth_mm"] = np.where(np.isfinite(depth), depth, i["severity"].map(rep))
+        i["km"] = i["chainage_m"] / 1e3
         i["what"] = "inspection, " + i["rail"].astype(str) + " rail"
-        layers.append(alt.Chart(i).mark_point(filled=True, size=50, color="black",
-                                              opacity=0.9).encode(
-            x="km:Q", y=alt.Y("depth_mm:Q", title=depth_title, axis=depth_axis),
-            shape=alt.Shape("what:N", title="inspected crack",
-                            scale=alt.Scale(domain=["inspection, left rail",
-                                                    "inspection, right rail"],
-                                            range=["triangle-up", "triangle-down"])),
-            tooltip=[alt.Tooltip("date:T"), alt.Tooltip("chainage_m:Q", title="at [m]"),
-                     "rail:N", "method:N", "severity:N",
-                     alt.Tooltip("depth_mm:Q", title="depth [mm] (class middle if none)",
-                                 format=".2f")]))
-    return alt.layer(*layers).properties(height=380, title=f"Damage state ({grade} rail) "
-                                                           "and inspections")
+        layers.append({
+            "data": {"values": _values(i)},
+            "mark": {"type": "point", "filled": True, "size": 50, "color": "black",
+                     "opacity": 0.9},
+            "encoding": {"x": x, "y": _q("depth_mm", title, scale=scale, axis=axis),
+                         "shape": {"field": "what", "type": "nominal",
+                                   "title": "inspected crack",
+                                   "scale": {"domain": ["inspection, left rail",
+                                                        "inspection, right rail"],
+                                             "range": ["triangle-up", "triangle-down"]}},
+                         "tooltip": [_tip("date", "date"),
+                                     _tip("chainage_m", "at [m]", ".0f", "quantitative"),
+                                     _tip("rail", "rail"), _tip("method", "method"),
+                                     _tip("severity", "class"),
+                                     _tip("depth_mm", "depth [mm] (class middle if none)",
+                                          ".2f", "quantitative")]}})
+    return d, {"height": 380, "title": f"Damage state ({grade} rail) and inspections",
+               "layer": layers}
 
 
 def page_maintenance() -> None:
@@ -1189,7 +1198,8 @@ def maintenance_state(url, store, fp, route: str, as_of: dt.date) -> None:
                        help=f"rail segments whose predicted crack is {BAND_LABELS[k + 1]}")
     lg = pd.to_datetime(state["last_ground"]).max()
     cols[4].metric("Last grinding", "none" if pd.isna(lg) else lg.date().isoformat())
-    st.altair_chart(state_chart(state, insp, grade), width="stretch", key="mt_state_chart")
+    data, spec = state_view(state, insp, grade)
+    st.vega_lite_chart(data, spec, width="stretch", key="mt_state_chart")
     st.caption(f"From scan {sid} (its damage per train pass) and the traffic and grinding "
                f"records up to {as_of}; grinding resets the damage over the ground extent "
                "(the paper, section 7). Triangles: inspections up to that date, at their "
@@ -1221,7 +1231,7 @@ def maintenance_state(url, store, fp, route: str, as_of: dt.date) -> None:
     if len(plan):
         st.dataframe(plan_display(plan), hide_index=True, column_config=PLAN_CONFIG,
                      key="mt_plan")
-        st.download_button("Download the grinding plan (CSV)", csv_bytes(plan),
+        st.download_button("Download the grinding plan (CSV)", lambda: csv_bytes(plan),
                            file_name=f"{route}_grinding_plan_{as_of}.csv", mime="text/csv",
                            key="mt_download_plan")
 

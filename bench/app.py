@@ -4,6 +4,7 @@ Run by hand (never in CI):
 
     python bench/app.py            # what-if updates, the 120 km demo's scan page cold / cached
     python bench/app.py --repeat 20
+    python bench/app.py --browser  # also in Chromium: streamlit run app.py, Playwright
 
 Figures:
 
@@ -16,8 +17,11 @@ Figures:
   surrogate and the page. **Cached**: the same page again in that process, in the same
   session and in a new one.
 
-AppTest runs the script in this process without a browser: the browser's own drawing (Vega)
-is not included. The machine is shared: the load average is printed with the figures.
+AppTest runs the script in this process without a browser (its own polling adds a few
+hundred ms to each run on a busy machine); ``--browser`` measures what a user sees: the time
+from a key press on the speed slider to the page showing the new result and idle, and the
+Route scan page opened cold (after the What-if page, so imports and the model are loaded) and
+again when cached. The machine is shared: the load average is printed with the figures.
 """
 
 from __future__ import annotations
@@ -124,9 +128,81 @@ def scan_bench() -> dict:
     return res
 
 
+def browser_bench(repeat: int) -> dict:
+    """Chromium through Playwright on ``streamlit run app.py`` (see tests/test_app_browser.py)."""
+    import socket
+    import urllib.request
+
+    from playwright.sync_api import sync_playwright
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    exe = Path(sys.executable).parent / "streamlit"
+    proc = subprocess.Popen([str(exe), "run", str(APP), "--server.headless", "true",
+                             "--server.port", str(port), "--browser.gatherUsageStats", "false"],
+                            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    url = f"http://127.0.0.1:{port}"
+    idle = "() => !document.querySelector('[data-testid=\"stStatusWidget\"]')"
+    out = {}
+    try:
+        for _ in range(300):
+            try:
+                urllib.request.urlopen(f"{url}/_stcore/health", timeout=1)
+                break
+            except OSError:
+                time.sleep(0.2)
+        with sync_playwright() as p:
+            b = p.chromium.launch(executable_path="/usr/bin/chromium",
+                                  args=["--disable-gpu", "--disable-dev-shm-usage",
+                                        "--no-first-run", "--disable-background-networking"])
+            page = b.new_page(viewport={"width": 1400, "height": 1000})
+            t0 = time.perf_counter()
+            page.goto(url)
+            metric = page.get_by_test_id("stMetric").filter(has_text="Right rail")
+            value = metric.get_by_test_id("stMetricValue")
+            value.wait_for(timeout=300_000)
+            page.wait_for_function(idle, timeout=300_000)
+            out["whatif_first_s"] = time.perf_counter() - t0
+            slider = page.get_by_role("slider", name="Speed [km/h]")
+            times = []
+            for _ in range(repeat):
+                before = value.inner_text()
+                slider.focus()
+                t0 = time.perf_counter()
+                page.keyboard.press("ArrowRight")
+                page.wait_for_function(
+                    "([sel, old]) => { const e = document.querySelector(sel);"
+                    " return e && e.innerText !== old; }",
+                    arg=["[data-testid='stMetric'] [data-testid='stMetricValue']", before],
+                    timeout=60_000)
+                page.wait_for_function(idle, timeout=60_000)
+                times.append(time.perf_counter() - t0)
+            out["whatif_update_median_s"] = statistics.median(times)
+            out["whatif_update_max_s"] = max(times)
+            side = page.get_by_test_id("stSidebar")
+            for label, key in (("Route scan", "scan_cold_s"), ("Models and data", None),
+                               ("Route scan", "scan_cached_s")):
+                t0 = time.perf_counter()
+                side.get_by_text(label, exact=True).click()
+                if label == "Route scan":
+                    page.get_by_text("Grinding plan", exact=True).first.wait_for(
+                        timeout=600_000)
+                page.wait_for_timeout(100)
+                page.wait_for_function(idle, timeout=600_000)
+                if key:
+                    out[key] = time.perf_counter() - t0
+            b.close()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=12, help="what-if updates timed")
+    ap.add_argument("--browser", action="store_true", help="also measure in Chromium")
     ap.add_argument("--scan-child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     os.environ.setdefault("RAILTWIN_DB", f"sqlite:///{tempfile.mkdtemp()}/bench_app.db")
@@ -145,6 +221,13 @@ def main() -> None:
           f" ms (n = {w['n']}); a value seen before {w['revisit_median_s'] * 1e3:.0f} ms; "
           f"library: evaluate {w['evaluate_median_s'] * 1e3:.1f} ms, sweep of 29 "
           f"{w['sweep_29_median_s'] * 1e3:.1f} ms   load {loadavg()}")
+    if args.browser:
+        b = browser_bench(args.repeat)
+        print(f"browser (Chromium): what-if first render {b['whatif_first_s']:.2f} s; update "
+              f"after a key press median {b['whatif_update_median_s'] * 1e3:.0f} ms, max "
+              f"{b['whatif_update_max_s'] * 1e3:.0f} ms (n = {args.repeat}); Route scan page "
+              f"cold {b['scan_cold_s']:.2f} s, cached {b['scan_cached_s']:.2f} s   "
+              f"load {loadavg()}")
 
 
 if __name__ == "__main__":
