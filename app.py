@@ -618,6 +618,20 @@ def _values(frame: pd.DataFrame) -> list:
 _LEGEND_ROW = {"direction": "horizontal", "titleOrient": "left"}
 
 
+def _runs(frame: pd.DataFrame, group: str, value: str) -> pd.DataFrame:
+    """A step line's rows with runs of equal ``value`` in a ``group`` (sorted by start_m) kept
+    as their first row and the group's last row: the same drawing with step-after
+    interpolation, a fraction of the points (tangent track is long runs of one value)."""
+    f = frame.sort_values([group, "start_m"], kind="stable").reset_index(drop=True)
+    v = f[value].to_numpy()
+    g = f[group].to_numpy()
+    first = np.ones(len(f), bool)
+    first[1:] = (v[1:] != v[:-1]) | (g[1:] != g[:-1])
+    last = np.ones(len(f), bool)
+    last[:-1] = g[1:] != g[:-1]
+    return f[first | last]
+
+
 def route_views(seg: pd.DataFrame, plan: pd.DataFrame | None, grade: str, *, series="rail",
                 title=""):
     """(data, spec) of RCF per 100 MGT along the route over the Table 1 bands (symmetric log,
@@ -636,6 +650,9 @@ def route_views(seg: pd.DataFrame, plan: pd.DataFrame | None, grade: str, *, ser
         d["severity"] = d["severity"].astype(str)
         d["mgt_to_heavy"] = d["mgt_to_heavy"].replace(np.inf, np.nan)
     lo, hi = float(seg["start_m"].min()) / 1e3, float(seg["end_m"].max()) / 1e3
+    end = d.sort_values([series, "start_m"]).groupby(series, sort=False).tail(1).copy()
+    end["start_m"], end["km"] = hi * 1e3, hi          # close the last step at the end
+    d = _runs(pd.concat([d, end], ignore_index=True), series, "rcf_plot")
     x = _q("km", "chainage [km]", scale={"domain": [lo, hi], "nice": False})
     yscale, axis = _rcf_scale(grade, bottom, top), rcf_axis(bottom, top)
     if series == "rail":
@@ -675,8 +692,11 @@ def route_views(seg: pd.DataFrame, plan: pd.DataFrame | None, grade: str, *, ser
                                      _tip("end_m", "to [m]", ".0f", "quantitative"),
                                      _tip("due", "heavy RCF after")]}})
     upper = {"height": 470, "title": title, "layer": layers}
-    k = d.drop_duplicates("start_m")[["start_m", "km", "curvature_1_m"]].copy()
+    k = seg.drop_duplicates("start_m")[["start_m", "curvature_1_m"]].copy()
+    k = pd.concat([k, k.tail(1).assign(start_m=hi * 1e3)], ignore_index=True)
+    k["km"] = k["start_m"] / 1e3
     k["k"] = k["curvature_1_m"] * 1e3
+    k = _runs(k.assign(one=""), "one", "k").drop(columns="one")
     lim = max(float(k["k"].abs().max()) * 1.15, 0.5) if len(k) else 0.5
     lower = {"height": 190,
              "title": {"text": "Curvature: + right-hand curve (left rail high), − left-hand "
