@@ -776,8 +776,10 @@ def plan_display(plan: pd.DataFrame) -> pd.DataFrame:
 
 
 # =============================================================================== scan page
-def scenario_inputs(prefix: str, *, friction_default: int = 0) -> dict | None:
-    """One scenario's widgets; returns its parameters (None while an upload is missing)."""
+def scenario_inputs(prefix: str, *, friction_default: int = 0, narrow: bool = False
+                    ) -> dict | None:
+    """One scenario's widgets; returns its parameters (None while an upload is missing).
+    ``narrow``: two inputs a row (a half-width column) instead of three."""
     routes = shipped(ROUTES_DIR, "*.csv")
     trains = shipped(TRAINS_DIR, "*.toml")
     presets = whatif.friction_presets()
@@ -802,7 +804,7 @@ def scenario_inputs(prefix: str, *, friction_default: int = 0) -> dict | None:
         out["train"] = (up.name, up.getvalue())
     else:
         out["train"] = (train, (TRAINS_DIR / train).read_bytes())
-    c1, c2, c3 = st.columns(3)
+    c1, c2, c3 = _row3(narrow)
     grade = c1.selectbox("Rail grade", list(GRADE_LABELS), format_func=GRADE_LABELS.get,
                          key=f"{prefix}_grade")
     options = ["route file (0.44 where none)", f"dry {presets['dry']:g}",
@@ -817,7 +819,7 @@ def scenario_inputs(prefix: str, *, friction_default: int = 0) -> dict | None:
     direction = c3.radio("Direction", ["forward", "reverse"], horizontal=True,
                          key=f"{prefix}_direction",
                          help="reverse: the train runs from the far end")
-    c1, c2, c3 = st.columns(3)
+    c1, c2, c3 = _row3(narrow)
     traffic = c1.number_input("Traffic [MGT/year] (for dates)", min_value=0.0, value=0.0,
                               step=5.0, key=f"{prefix}_traffic",
                               help="0: no dates, only MGT")
@@ -832,6 +834,14 @@ def scenario_inputs(prefix: str, *, friction_default: int = 0) -> dict | None:
                        "wagon_fraction": float(wagon)}
     out["grinding"] = {"horizon_mgt": float(horizon)}
     return out
+
+
+def _row3(narrow: bool):
+    """Three slots for inputs: one row of three, or (narrow) a row of two and one below."""
+    if not narrow:
+        return st.columns(3)
+    a, b = st.columns(2)
+    return a, b, st.container()
 
 
 def run_scenario(params: dict, label: str):
@@ -961,7 +971,7 @@ def page_compare() -> None:
     for col, prefix, label, fr in ((cols[0], "cmpA", "dry", 1), (cols[1], "cmpB", "wet", 2)):
         with col, st.container(border=True):
             labels.append(st.text_input("Scenario name", value=label, key=f"{prefix}_label"))
-            params.append(scenario_inputs(prefix, friction_default=fr))
+            params.append(scenario_inputs(prefix, friction_default=fr, narrow=True))
     go = st.button("Compare the scenarios", type="primary", key="cmp_run",
                    disabled=any(p is None for p in params))
     if go:
@@ -992,15 +1002,20 @@ def show_comparison(cmp_, ra) -> None:
     r["rail · scenario"] = r["rail"] + " · " + r["scenario"]
     r["peak_rcf_per_100mgt"] = r["peak_rcf_per_100mgt"] * 1e6
     r["heavy or severe"] = r["segments_heavy"] + r["segments_severe"]
-    show = r.set_index("rail · scenario")[[
-        "segments_light", "segments_medium", "segments_heavy", "segments_severe",
-        "heavy or severe", "peak_rcf_per_100mgt", "min_mgt_to_heavy", "grinding_sites",
-        "grinding_km"]].rename(columns={
-            "segments_light": "light", "segments_medium": "medium", "segments_heavy": "heavy",
-            "segments_severe": "severe", "peak_rcf_per_100mgt": "peak RCF [×10⁻⁶ per 100 MGT]",
-            "min_mgt_to_heavy": "first heavy [MGT]", "grinding_sites": "grinding sites",
-            "grinding_km": "grinding [km]"})
-    st.dataframe(show.T.style.format(precision=2), key="cmp_rails")
+    rows = {"segments light": ("segments_light", "{:.0f}"),
+            "segments medium": ("segments_medium", "{:.0f}"),
+            "segments heavy": ("segments_heavy", "{:.0f}"),
+            "segments severe": ("segments_severe", "{:.0f}"),
+            "heavy or severe": ("heavy or severe", "{:.0f}"),
+            "peak RCF ×10⁻⁶/100 MGT": ("peak_rcf_per_100mgt", "{:.2f}"),
+            "first heavy RCF [MGT]": ("min_mgt_to_heavy", "{:.1f}"),
+            "grinding sites": ("grinding_sites", "{:.0f}"),
+            "grinding [km]": ("grinding_km", "{:.2f}")}
+    show = pd.DataFrame({name: [fmt.format(v) if np.isfinite(v) else "never"
+                                for v in r[col].astype(float)]
+                         for name, (col, fmt) in rows.items()},
+                        index=r["rail · scenario"]).T
+    st.dataframe(show, key="cmp_rails")
     seg = cmp_.segments
     worse = int((seg["severity_change"] > 0).sum())
     better = int((seg["severity_change"] < 0).sum())
@@ -1020,15 +1035,21 @@ def show_comparison(cmp_, ra) -> None:
         in_range(long, rng), None, grade, series="scenario",
         title=f"{rail} rail: RCF per 100 MGT, {la} and {lb}")
     st.vega_lite_chart(d_up, upper, width="stretch", key="cmp_chart")
-    d = in_range(f, rng)[["start_m", "rcf_per_100mgt_diff"]].copy()
-    d["km"] = d["start_m"] / 1e3
+    d = in_range(f, rng)[["start_m", "end_m", "rcf_per_100mgt_diff"]].copy()
+    d["km"], d["km1"] = d["start_m"] / 1e3, d["end_m"] / 1e3
     d["diff"] = d["rcf_per_100mgt_diff"] * 1e6
     more, less = f"more RCF in {lb}", f"less RCF in {lb}"
     d["sign"] = np.where(d["diff"] > 0, more, less)
-    diff = {"height": 180, "title": f"Difference on the {rail} rail ({lb} − {la})",
-            "mark": "bar",
-            "encoding": {"x": _q("km", "chainage [km]", scale={"nice": False}),
-                         "y": _q("diff", f"{lb} − {la} [×10⁻⁶ per 100 MGT]"),
+    d = d[d["diff"] != 0]
+    lo_km, hi_km = float(f["start_m"].min()) / 1e3, float(f["end_m"].max()) / 1e3
+    diff = {"height": 300, "title": f"Difference on the {rail} rail ({lb} − {la})",
+            "mark": "rect",
+            "encoding": {"x": _q("km", "chainage [km]",
+                                 scale={"domain": [max(lo_km, rng[0] / 1e3),
+                                                   min(hi_km, rng[1] / 1e3)], "nice": False}),
+                         "x2": {"field": "km1"},
+                         "y": _q("diff", [f"{lb} − {la}", "[×10⁻⁶ per 100 MGT]"]),
+                         "y2": {"datum": 0},
                          "color": {"field": "sign", "type": "nominal", "title": None,
                                    "scale": {"domain": [more, less],
                                              "range": ["#c62828", "#2e7d32"]},
