@@ -126,10 +126,15 @@ def test_app_in_chromium(server):
             slider.focus()
             for _ in range(10):
                 page.keyboard.press("ArrowRight")
-            _idle(page)
             assert slider.input_value() == "60"
             shown = page.get_by_test_id("stSliderThumbValue").first.inner_text()
             assert re.fullmatch(r"60( km/h)?", shown.strip()), shown
+            # the rerun's result replaces the old one (wait for it: a busy machine is slow)
+            page.wait_for_function(
+                "([label, old]) => [...document.querySelectorAll('[data-testid=stMetric]')]"
+                ".some(m => m.innerText.includes(label) && !m.innerText.includes(old))",
+                arg=["Right rail (low)", before], timeout=60_000)
+            _idle(page)
             after = metric.get_by_test_id("stMetricValue").inner_text()
             assert after != before, (before, after)
             _full_page(page, ARTIFACTS / "app_whatif.png")
