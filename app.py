@@ -1389,8 +1389,9 @@ def page_models() -> None:
     else:
         for row in files.itertuples():
             if row.stale:
-                st.warning(f"{row.name} was trained on physics {row.physics_version}; the "
-                           "physics has changed since: retrain it before relying on small "
+                why = getattr(row, "stale_reason", None) or (
+                    f"trained on physics {row.physics_version}, which has changed since")
+                st.warning(f"{row.name} is stale ({why}): retrain it before relying on small "
                            "differences.", icon="⚠️")
         shown = files[["name", "worst_r2", "worst_mae_n", "regime_agreement", "n_rows",
                        "n_members", "created_utc", "stale", "physics_version",

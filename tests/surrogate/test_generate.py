@@ -71,9 +71,14 @@ def test_rerun_skips_finished_chunks_and_redoes_missing_ones(tmp_path):
         seen.append(len(conditions))
         return analytic_tgamma(conditions)
 
-    report = generate(plan=plan, out_dir=tmp_path, chunk_size=10, n_jobs=1, physics=counting)
-    # physics' version differs (another function), so everything reruns ...
-    assert report["n_chunks_skipped"] == 0
+    # physics' version differs (another function): the folder holds another set, which is
+    # replaced only when asked to ...
+    with pytest.raises(InputError, match="holds another training set .*physics version"):
+        generate(plan=plan, out_dir=tmp_path, chunk_size=10, n_jobs=1, physics=counting)
+    report = generate(plan=plan, out_dir=tmp_path, chunk_size=10, n_jobs=1, physics=counting,
+                      replace=True)
+    # ... and then everything reruns ...
+    assert report["n_chunks_skipped"] == 0 and report["replaced"]
     report = generate(plan=plan, out_dir=tmp_path, chunk_size=10, n_jobs=1, physics=counting)
     assert report["n_chunks_skipped"] == 5 and report["n_computed"] == 0
     (tmp_path / "chunk_00003.parquet").unlink()
@@ -88,8 +93,14 @@ def test_changed_plan_rows_are_recomputed_and_stale_chunks_removed(tmp_path):
              physics=analytic_tgamma)
     smaller = _plan(30)
     smaller.loc[25, "speed_m_s"] = 1.0
+    # another plan replaces the folder's set only when asked to; then the chunks whose plan
+    # rows are unchanged are reused, the others computed, and the stale ones gone
+    with pytest.raises(InputError, match="holds another training set .*another plan"):
+        generate(plan=smaller, out_dir=tmp_path, chunk_size=10, n_jobs=1,
+                 physics=analytic_tgamma)
+    assert (tmp_path / "chunk_00004.parquet").exists()
     report = generate(plan=smaller, out_dir=tmp_path, chunk_size=10, n_jobs=1,
-                      physics=analytic_tgamma)
+                      physics=analytic_tgamma, replace=True)
     assert report["n_chunks_skipped"] == 2 and report["n_ok"] == 30
     assert not (tmp_path / "chunk_00004.parquet").exists()
     data = load_training_data(tmp_path)
@@ -120,11 +131,36 @@ def test_bad_arguments(tmp_path):
         load_training_data(tmp_path / "empty")
 
 
-def test_physics_version_tracks_the_physics_sources():
-    from surrogate.generate import _physics_sources, physics_version
+def test_physics_version_is_declared_version_plus_fingerprint(tmp_path):
+    # the version names the declared physics version and the digest of the behavioural
+    # fingerprint (Tγ on fixed probes), not the source text: a copy of the physics with edited
+    # docstrings and comments gives the same string
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
 
-    names = {p.name for p in _physics_sources()}
-    assert {"vehicle.py", "conditions.py", "creep.py", "traction.py"} <= names
-    assert "damage.py" not in names  # Tγ does not depend on the damage functions
-    assert physics_version() == physics_version()
-    assert physics_version(analytic_tgamma) != physics_version()
+    from physics.version import PHYSICS_VERSION, physics_fingerprint
+    from surrogate.generate import physics_fingerprint_of, physics_version
+
+    version = physics_version()
+    assert version == f"railtwin-physics-{PHYSICS_VERSION}+fp.{physics_fingerprint()['digest']}"
+    assert physics_version(analytic_tgamma) != version
+    assert physics_fingerprint_of(version) == physics_fingerprint()
+    assert physics_fingerprint_of("railtwin-0.1.0+physics.0123") is None
+    root = Path(__file__).resolve().parents[2]
+    shutil.copytree(root / "physics", tmp_path / "physics",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    for sub in ("vehicles", "contact", "materials", "profiles"):
+        shutil.copytree(root / "data" / sub, tmp_path / "data" / sub)
+    for rel in ("physics/vehicle/steady.py", "physics/contact/creep.py"):
+        path = tmp_path / rel
+        text = path.read_text()
+        path.write_text(text.replace('"""', '"""Edited docstring. ', 1) + "\n# a comment\n")
+    code = ("import physics.vehicle.steady as s, sys; assert s.__doc__.startswith('Edited'); "
+            "from surrogate.generate import physics_version; print(physics_version())")
+    env = {"PYTHONPATH": f"{tmp_path}:{root}", "PATH": "/usr/bin:/bin"}
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == version
