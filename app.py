@@ -894,7 +894,7 @@ def show_scan(result, key: str) -> None:
     g = summ["grinding"]
     cols[4].metric("Grinding plan", f"{g['sites']} site(s)",
                    delta=f"{g['length_m'] / 1e3:.2f} km within {g['horizon_mgt']:g} MGT",
-                   delta_color="off")
+                   delta_color="off", delta_arrow="off")
     rng = chainage_range(seg, f"{key}_range")
     (d_up, upper), (d_lo, lower) = route_views(
         in_range(seg, rng), in_range(plan, rng) if len(plan) else plan, grade,
