@@ -35,15 +35,55 @@ def load_initial_damage(path) -> pd.DataFrame:
                           what="initial damage file")
 
 
-def _segments_for_csv(frame: pd.DataFrame) -> pd.DataFrame:
+def segments_for_csv(frame: pd.DataFrame) -> pd.DataFrame:
+    """A segment table (or grinding plan) as the CSV files hold it: every date column
+    (``date_*``, ``due_date``, ``last_ground``) as ``YYYY-MM-DD``, "" for never."""
     out = frame.copy()
-    for c in ("date_light", "date_medium", "date_heavy"):
-        out[c] = pd.to_datetime(out[c]).dt.strftime("%Y-%m-%d").fillna("")
+    for c in out.columns:
+        if c.startswith("date_") or c in ("due_date", "last_ground"):
+            out[c] = pd.to_datetime(out[c]).dt.strftime("%Y-%m-%d").fillna("")
     return out
 
 
 #: Colours of the Table 1 bands (none/wear, light, medium, heavy, severe).
-_BAND_COLOURS = ("#ececec", "#e3f4dd", "#fff6c8", "#fde2c4", "#f9cccc")
+BAND_COLOURS = ("#ececec", "#e3f4dd", "#fff6c8", "#fde2c4", "#f9cccc")
+#: Labels of the Table 1 bands, in the order of :data:`BAND_COLOURS`.
+BAND_LABELS = ("none: no crack growth (wear)", "light: < 0.5 mm", "medium: 0.5-1 mm",
+               "heavy: 1-3 mm", "severe: > 3 mm")
+#: Line colour of each rail in the plots (the app's charts use the same).
+RAIL_COLOURS = {"left": "#1f4e9a", "right": "#8e24aa"}
+
+
+def table1_bands(rail_grade: str) -> pd.DataFrame:
+    """The Table 1 bands of a rail grade for plots: ``severity, lower, upper, colour, label``.
+
+    ``lower``/``upper`` in RCF index per 100 MGT [-] (none: -inf to 0; severe: the heavy
+    bound to +inf), colours :data:`BAND_COLOURS`, labels :data:`BAND_LABELS`.
+    """
+    from physics.damage import SEVERITY_LEVELS
+
+    t = severity_thresholds(rail_grade)
+    edges = [-np.inf, 0.0, t["light"], t["medium"], t["heavy"], np.inf]
+    return pd.DataFrame({"severity": list(SEVERITY_LEVELS), "lower": edges[:-1],
+                         "upper": edges[1:], "colour": list(BAND_COLOURS),
+                         "label": list(BAND_LABELS)})
+
+
+def rcf_axis_limits(rcf_per_100mgt, rail_grade: str) -> tuple[float, float]:
+    """Limits of an RCF-per-100-MGT axis in units of 1e-6: ``(bottom, top)``.
+
+    Top: 1.6 x the larger of the heavy bound and the largest value; bottom: the wear side
+    down to 1.6 x the smallest value, at least to minus the medium bound and at most to
+    -3 x the light bound (RCF is what the plan acts on; deeper wear is drawn at the axis).
+    """
+    t = severity_thresholds(rail_grade)
+    light, medium, heavy = (t[k] * 1e6 for k in ("light", "medium", "heavy"))
+    y = np.asarray(rcf_per_100mgt, dtype=float) * 1e6
+    y = y[np.isfinite(y)] if y.size else np.zeros(1)
+    y = y if y.size else np.zeros(1)
+    top = max(1.6 * heavy, 1.6 * float(np.max(y)))
+    bottom = max(min(-medium, 1.6 * float(np.min(y))), -3.0 * light)
+    return bottom, top
 
 
 def plot_rcf_along_route(result: ScanResult, path) -> None:
@@ -75,19 +115,16 @@ def plot_rcf_along_route(result: ScanResult, path) -> None:
     bounds = np.array([t["light"], t["medium"], t["heavy"]]) * 1e6
     fig, (ax, axk) = plt.subplots(2, 1, figsize=(12, 6.6), sharex=True, dpi=110,
                                   gridspec_kw={"height_ratios": [3.2, 1], "hspace": 0.08})
-    y_all = seg["rcf_per_100mgt"].to_numpy() * 1e6 if len(seg) else np.zeros(1)
-    top = max(1.6 * bounds[2], 1.6 * float(np.nanmax(y_all)))
-    # the wear side down to 3 x the light bound (RCF is what the plan acts on)
-    bottom = max(min(-bounds[1], 1.6 * float(np.nanmin(y_all))), -3.0 * bounds[0])
+    bottom, top = rcf_axis_limits(seg["rcf_per_100mgt"].to_numpy() if len(seg) else [0.0],
+                                  grade)
     ax.set_yscale("symlog", linthresh=bounds[0], linscale=1.0)
     edges = [bottom, 0.0, *bounds, top]
-    labels = ["none: no crack growth (wear)", "light: < 0.5 mm", "medium: 0.5-1 mm",
-              "heavy: 1-3 mm", "severe: > 3 mm"]
+    labels = BAND_LABELS
     for k in range(5):
-        ax.axhspan(edges[k], edges[k + 1], color=_BAND_COLOURS[k], zorder=0, lw=0)
-    handles = [Patch(color=_BAND_COLOURS[k], label=labels[k]) for k in range(4, -1, -1)]
+        ax.axhspan(edges[k], edges[k + 1], color=BAND_COLOURS[k], zorder=0, lw=0)
+    handles = [Patch(color=BAND_COLOURS[k], label=labels[k]) for k in range(4, -1, -1)]
     cut = 0
-    for rail, colour in (("left", "#1f4e9a"), ("right", "#8e24aa")):
+    for rail, colour in RAIL_COLOURS.items():
         f = seg[seg["rail"] == rail].sort_values("start_m")
         if f.empty:
             continue
@@ -154,10 +191,9 @@ def write_outputs(result: ScanResult, out_dir) -> dict:
     out = Path(out_dir)
     t0 = time.perf_counter()
     seg = result.segments
-    _segments_for_csv(seg).to_csv(out / "segments.csv", index=False, float_format="%.6g")
+    segments_for_csv(seg).to_csv(out / "segments.csv", index=False, float_format="%.6g")
     seg.to_parquet(out / "segments.parquet", index=False)
-    plan = result.grinding_plan.copy()
-    plan["due_date"] = pd.to_datetime(plan["due_date"]).dt.strftime("%Y-%m-%d").fillna("")
+    plan = segments_for_csv(result.grinding_plan)
     plan.to_csv(out / "grinding_plan.csv", index=False, float_format="%.6g")
     plot_rcf_along_route(result, out / "rcf_along_route.png")
     summary = dict(result.summary)
@@ -199,18 +235,19 @@ def _is_scan_output(path: Path) -> bool:
 
 
 @contextmanager
-def atomic_output_dir(out_dir):
+def atomic_output_dir(out_dir, *, replaceable=_is_scan_output, what="a scan output"):
     """Yield a temporary folder next to ``out_dir``; rename it to ``out_dir`` on success.
 
-    An existing ``out_dir`` is replaced only if it is empty or a previous scan output; nothing
-    is left half-written when the body fails.
+    An existing ``out_dir`` is replaced only if it is empty or ``replaceable(out_dir)`` (by
+    default: a previous scan output; ``what`` names that kind in the error); nothing is left
+    half-written when the body fails.
     """
     out = Path(out_dir)
     if out.exists():
         if not out.is_dir():
             raise InputError("exists and is not a folder", file=out, field="out")
-        if any(out.iterdir()) and not _is_scan_output(out):
-            raise InputError("exists and is not a scan output folder (not replaced); choose "
+        if any(out.iterdir()) and not replaceable(out):
+            raise InputError(f"exists and is not {what} folder (not replaced); choose "
                              "another --out", file=out, field="out")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
