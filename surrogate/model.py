@@ -325,7 +325,8 @@ class TgammaEnsemble:
                              field="hidden")
 
     # -- fitting ---------------------------------------------------------------------------
-    def fit(self, conditions, tgamma, *, validation=None, constants=None, on_progress=None):
+    def fit(self, conditions, tgamma, *, validation=None, constants=None, on_progress=None,
+            init_from=None):
         """Train the ensemble.
 
         Parameters
@@ -340,6 +341,10 @@ class TgammaEnsemble:
             Derived-feature constants (default :func:`load_feature_constants`).
         on_progress : callable, optional
             ``on_progress(epoch, max_epochs)`` after each epoch.
+        init_from : TgammaEnsemble, optional
+            A fitted ensemble of the same ``n_members``, ``hidden`` and ``mirror``: training
+            starts from its weights and keeps its scalers and feature constants (fine-tuning,
+            as ``railtwin retrain`` does); default a fresh initialisation.
 
         Returns
         -------
@@ -347,14 +352,21 @@ class TgammaEnsemble:
         """
         self._check_params()
         torch_threads()
+        if init_from is not None:
+            self._check_init(init_from)
+            constants = init_from.constants_
         self.constants_ = load_feature_constants() if constants is None else constants
         cond = validate_conditions(conditions, source="training conditions")
         x = derived_features(cond, self.constants_, mirror=self.mirror)
         y = self._canonical_targets(cond, tgamma)
-        self.feature_mean_ = x.mean(axis=0)
-        self.feature_scale_ = np.where(x.std(axis=0) > 0, x.std(axis=0), 1.0)
-        self.target_mean_ = y.mean(axis=0)
-        self.target_scale_ = np.where(y.std(axis=0) > 0, y.std(axis=0), 1.0)
+        if init_from is None:
+            self.feature_mean_ = x.mean(axis=0)
+            self.feature_scale_ = np.where(x.std(axis=0) > 0, x.std(axis=0), 1.0)
+            self.target_mean_ = y.mean(axis=0)
+            self.target_scale_ = np.where(y.std(axis=0) > 0, y.std(axis=0), 1.0)
+        else:
+            for k in ("feature_mean_", "feature_scale_", "target_mean_", "target_scale_"):
+                setattr(self, k, np.array(getattr(init_from, k), dtype=float))
         lo, hi = x.min(axis=0), x.max(axis=0)
         margin = BOUNDS_MARGIN * (hi - lo)
         self.bounds_ = {name: (float(lo[j] - margin[j]), float(hi[j] + margin[j]))
@@ -365,9 +377,18 @@ class TgammaEnsemble:
             yv = self._canonical_targets(vcond, validation[1])
         else:
             xv = yv = None
-        self.net_, self.history_ = self._train(x, y, xv, yv, on_progress)
+        init_state = None if init_from is None else init_from.net_.state_dict()
+        self.net_, self.history_ = self._train(x, y, xv, yv, on_progress, init_state)
         self._compile()
         return self
+
+    def _check_init(self, other):
+        other._check_fitted()
+        mine = (int(self.n_members), tuple(int(h) for h in self.hidden), bool(self.mirror))
+        theirs = (int(other.n_members), tuple(int(h) for h in other.hidden), bool(other.mirror))
+        if mine != theirs:
+            raise InputError(f"cannot start from a model of n_members, hidden, mirror = "
+                             f"{theirs}: this one has {mine}", field="init_from")
 
     def _canonical_targets(self, cond: pd.DataFrame, tgamma) -> np.ndarray:
         missing = [c for c in TGAMMA_COLUMNS if c not in tgamma.columns]
@@ -387,11 +408,13 @@ class TgammaEnsemble:
             y[left] = y[left][:, mirror_swap_index()]
         return y
 
-    def _train(self, x, y, xv, yv, on_progress):
+    def _train(self, x, y, xv, yv, on_progress, init_state=None):
         gen = torch.Generator().manual_seed(int(self.random_state))
         m = int(self.n_members)
         net = BatchedMLP(m, x.shape[1], tuple(int(h) for h in self.hidden), y.shape[1],
                          generator=gen)
+        if init_state is not None:
+            net.load_state_dict(init_state)
         xs = torch.as_tensor((x - self.feature_mean_) / self.feature_scale_, dtype=torch.float32)
         ys = torch.as_tensor((y - self.target_mean_) / self.target_scale_, dtype=torch.float32)
         if xv is not None:

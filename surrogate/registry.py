@@ -8,17 +8,32 @@ declared physics version, or fingerprint values outside the tolerance of
 :func:`physics.version.compare_fingerprints` (a last-digit difference between machines is
 not a change). A sidecar without a fingerprint falls back to comparing the version string
 (:func:`surrogate.generate.physics_version`).
+
+The registry of versions (which one is served, with what metrics, promoted when and why) is
+the store's ``models`` table (:mod:`surrogate.store`, decision-support layer); this module
+holds what it needs from the files: their hashes (:func:`model_hashes`), a load that refuses
+files not matching the recorded hashes (:func:`load_verified_model`), and the install of a
+version's files (write, verify, rename: :func:`install_model`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
+import os
 from pathlib import Path
 
 import pandas as pd
 
 from physics.errors import InputError
+from surrogate.atomic import (
+    cannot_write,
+    make_folder,
+    remove_stale_temporaries,
+    replace_durably,
+    temporary_path,
+)
 from surrogate.generate import physics_version
 from surrogate.model import DEFAULT_MODEL, model_base
 
@@ -111,3 +126,151 @@ def list_models(folder=None) -> pd.DataFrame:
                                         "worst_mae_n", "regime_agreement"])
     return frame.sort_values("created_utc", ascending=False, na_position="last",
                              ignore_index=True)
+
+
+# --------------------------------------------------------------------------------------------
+# Model files checked against a registry (the registry itself is the store's ``models``
+# table: surrogate.store.served_model_entry and load_served_model use these)
+# --------------------------------------------------------------------------------------------
+def model_hashes(path) -> dict:
+    """SHA-256 (hex) of a model's two files: ``file_hash`` (the ``.pt`` weights, what the
+    sidecar's ``weights_sha256`` records) and ``sidecar_hash`` (the ``.json``).
+
+    Raises
+    ------
+    InputError
+        A file that is missing or cannot be read.
+    """
+    base = model_base(path)
+    out = {}
+    for key, suffix in (("file_hash", ".pt"), ("sidecar_hash", ".json")):
+        f = base.with_suffix(suffix)
+        try:
+            out[key] = hashlib.sha256(f.read_bytes()).hexdigest()
+        except FileNotFoundError:
+            raise InputError("model file not found (the registry names it; restore it or "
+                             "promote another version)", file=f) from None
+        except OSError as exc:
+            raise InputError(f"cannot be read: {exc.strerror}", file=f) from None
+    return out
+
+
+def verify_model_files(path, *, file_hash: str, sidecar_hash: str | None = None,
+                       version: str | None = None) -> dict:
+    """Check a model's files against the hashes a registry recorded; return their hashes.
+
+    Raises
+    ------
+    InputError
+        A file missing, or whose SHA-256 differs from the recorded one (naming the file, both
+        hashes and the registry version): it was changed or replaced after it was registered,
+        and is refused.
+    """
+    base = model_base(path)
+    got = model_hashes(base)
+    who = f"the registry's model {version!r}" if version else "the registry"
+    for key, suffix, want in (("file_hash", ".pt", file_hash),
+                              ("sidecar_hash", ".json", sidecar_hash)):
+        if want is not None and got[key] != want:
+            raise InputError(
+                f"does not match {who}: its SHA-256 is {got[key][:12]}..., the registry "
+                f"recorded {want[:12]}... (the file was changed or replaced after it was "
+                "registered); refused: restore the file or promote another version with "
+                "`railtwin models register PATH --serve`", file=base.with_suffix(suffix))
+    return got
+
+
+def load_verified_model(path, *, file_hash: str, sidecar_hash: str | None = None,
+                        version: str | None = None):
+    """Load a model (weights read with ``weights_only=True``) after checking its files'
+    hashes against the registry's (:func:`verify_model_files`), and again after loading (a
+    file swapped while it was read is refused too)."""
+    from surrogate.model import TgammaEnsemble
+
+    verify_model_files(path, file_hash=file_hash, sidecar_hash=sidecar_hash, version=version)
+    model = TgammaEnsemble.load(path)
+    verify_model_files(path, file_hash=file_hash, sidecar_hash=sidecar_hash, version=version)
+    return model
+
+
+def _write_verified(path: Path, data: bytes, digest: str) -> None:
+    """Write ``data`` to a temporary file beside ``path``, fsync, read it back and check its
+    SHA-256 against ``digest``, then rename it over ``path`` (durably)."""
+    tmp = temporary_path(path)
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        written = hashlib.sha256(tmp.read_bytes()).hexdigest()
+        if written != digest:
+            raise InputError(f"the copy written reads back with SHA-256 {written[:12]}..., "
+                             f"not {digest[:12]}... (disk or file-system fault); nothing was "
+                             "installed", file=path)
+        replace_durably(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise cannot_write(path, exc) from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def install_model(src, dest) -> dict:
+    """Copy a model pair to ``dest`` (a new, immutable version path): write, verify, rename.
+
+    The source must load (:meth:`surrogate.model.TgammaEnsemble.load`: its sidecar's schema
+    and the weights' hash). Each file is written to a temporary file, fsync-ed, read back and
+    checked against the source's SHA-256, and renamed into place (weights first, then the
+    sidecar). Installing the same pair again is a no-op; a different pair at ``dest`` is
+    refused (a version's files never change).
+
+    Returns
+    -------
+    dict
+        ``file_hash`` and ``sidecar_hash`` of the installed files.
+
+    Raises
+    ------
+    InputError
+        A source that does not load; ``dest`` holding another model; a file that cannot be
+        written or reads back differently.
+    """
+    from surrogate.model import TgammaEnsemble
+
+    src, dest = model_base(src), model_base(dest)
+    TgammaEnsemble.load(src)  # the source is a complete, consistent pair
+    blobs = {s: src.with_suffix(s).read_bytes() for s in (".pt", ".json")}
+    want = {s: hashlib.sha256(b).hexdigest() for s, b in blobs.items()}
+    make_folder(dest.parent)
+    remove_stale_temporaries(dest.parent, stem=dest.name + ".")
+    for suffix in (".pt", ".json"):
+        f = dest.with_suffix(suffix)
+        if f.exists():
+            have = hashlib.sha256(f.read_bytes()).hexdigest()
+            if have != want[suffix]:
+                raise InputError(f"holds another model (SHA-256 {have[:12]}..., installing "
+                                 f"{want[suffix][:12]}...): a registered version's files are "
+                                 "never replaced", file=f)
+            continue
+        _write_verified(f, blobs[suffix], want[suffix])
+    return {"file_hash": want[".pt"], "sidecar_hash": want[".json"]}
+
+
+def registry_metrics(side: dict) -> dict:
+    """What the registry records of a sidecar's metrics: the headline numbers and the rest.
+
+    ``worst_r2``, ``worst_mae_n``, ``regime_agreement`` (the test split's), the retraining
+    gate's metrics when the model came from ``railtwin retrain`` (``gate``), and the full
+    ``metrics`` object as written by training.
+    """
+    metrics = side.get("metrics", {}) or {}
+    worst = (metrics.get("network", {}) or {}).get("worst", {}) or {}
+    out = {"worst_r2": worst.get("r2"), "worst_mae_n": worst.get("mae_n"),
+           "regime_agreement": (metrics.get("regime_agreement", {}) or {}).get("overall"),
+           "n_test": (side.get("split", {}) or {}).get("n_test"),
+           "dataset_hash": side.get("dataset_hash")}
+    if "gate" in metrics:
+        out["gate"] = metrics["gate"]
+    out["metrics"] = metrics
+    return out

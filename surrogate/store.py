@@ -21,14 +21,19 @@ Tables (revision 0001 unless noted): ``routes`` and ``route_versions`` (a route 
 by content hash), ``ingests`` (each ingested file), ``traffic``, ``grinding``, ``inspections``,
 ``operation_logs`` + ``operation_log_samples``, ``scans`` + ``segment_results``, ``models``
 (the registry); 0002: ``retrain_runs``, ``gate_decisions``, ``damage_calibrations`` and
-``scans.calibration_id``. A new table or column is a new revision under
+``scans.calibration_id``; 0003: ``models.sidecar_hash``, ``retrain_runs.work_key``,
+``damage_calibrations.retired_utc``. A new table or column is a new revision under
 ``surrogate/migrations/versions/`` (and the same change to the tables below; a test compares
 the two).
 
 Entry points: :func:`open_store`; :func:`save_scan` / :func:`load_scan` (what the route scan
 writes); :func:`damage_state` (what it starts from); :func:`add_records` and
-:func:`add_operation_log` (used by :mod:`surrogate.ingest`); the registry functions
-(:func:`register_model`, :func:`promote_model`, :func:`served_model`).
+:func:`add_operation_log` (used by :mod:`surrogate.ingest`); the model registry (the ``models``
+table is the registry: :func:`served_model_entry` registers the shipped model as served on first
+use, :func:`load_served_model` loads what it serves, verified by hash, and
+:func:`add_model_version` installs and records a version, the atomic promotion); what the
+retraining job records (:func:`start_retrain_run`, :func:`add_gate_decision`,
+:func:`add_calibration`, :func:`served_calibration`).
 """
 
 from __future__ import annotations
@@ -233,6 +238,7 @@ models = sa.Table(
     sa.Column("promoted_utc", sa.DateTime, nullable=True),
     sa.Column("promoted_reason", sa.Text, nullable=True),
     sa.Column("retired_utc", sa.DateTime, nullable=True),
+    sa.Column("sidecar_hash", sa.String(64), nullable=True),   # revision 0003
     sa.CheckConstraint("status IN ('candidate', 'served', 'retired')", name="status"),
     sa.Index("ix_models_one_served", "status", unique=True,
              sqlite_where=sa.text("status = 'served'"),
@@ -249,7 +255,9 @@ retrain_runs = sa.Table(
     sa.Column("training_set_hash", sa.String(64), nullable=True),
     sa.Column("settings", JSONType, nullable=False),
     sa.Column("message", sa.Text, nullable=True),
-    sa.CheckConstraint("status IN ('running', 'done', 'failed')", name="status"))
+    sa.Column("work_key", sa.String(64), nullable=True),       # revision 0003
+    sa.CheckConstraint("status IN ('running', 'done', 'failed')", name="status"),
+    sa.Index("ix_retrain_runs_work_key", "work_key"))
 
 gate_decisions = sa.Table(
     "gate_decisions", metadata, _id(),
@@ -277,6 +285,7 @@ damage_calibrations = sa.Table(
     sa.Column("promoted_utc", sa.DateTime, nullable=True),
     sa.Column("reason", sa.Text, nullable=True),
     sa.Column("retrain_run_id", sa.Integer, sa.ForeignKey("retrain_runs.id"), nullable=True),
+    sa.Column("retired_utc", sa.DateTime, nullable=True),      # revision 0003
     sa.CheckConstraint("status IN ('candidate', 'served', 'retired')", name="status"),
     sa.Index("ix_damage_calibrations_one_served", "rail_grade", unique=True,
              sqlite_where=sa.text("status = 'served'"),
@@ -1603,15 +1612,45 @@ def parse_iso_date(text: str, *, field: str = "date", file=None, row=None) -> dt
 # --------------------------------------------------------------------------------------------
 # Model registry
 # --------------------------------------------------------------------------------------------
-_MODEL_COLUMNS = ["id", "version", "path", "file_hash", "training_set_hash", "physics_version",
-                  "metrics", "status", "created_utc", "promoted_utc", "promoted_reason",
-                  "retired_utc"]
+#: Environment variable naming the folder of the registry's model files (else
+#: :func:`default_models_dir`).
+MODELS_ENV = "RAILTWIN_MODELS_DIR"
+
+_MODEL_COLUMNS = ["id", "version", "path", "file_hash", "sidecar_hash", "training_set_hash",
+                  "physics_version", "metrics", "status", "created_utc", "promoted_utc",
+                  "promoted_reason", "retired_utc"]
+#: PostgreSQL advisory-lock key pair of registry changes (SQLite serialises every write).
+_REGISTRY_LOCK = (_MIGRATION_LOCK, -1)
+
+
+def default_models_dir() -> Path:
+    """Where registered model versions are installed: ``$RAILTWIN_MODELS_DIR``, else
+    ``$XDG_DATA_HOME/railtwin/models`` (beside the default database)."""
+    text = os.environ.get(MODELS_ENV, "").strip()
+    if text:
+        return Path(text).expanduser()
+    return default_db_path().parent / "models"
+
+
+def _lock_registry(conn: Connection) -> None:
+    if conn.dialect.name == "postgresql":
+        conn.execute(sa.text("SELECT pg_advisory_xact_lock(CAST(:a AS integer), "
+                             "CAST(:b AS integer))"),
+                     {"a": _REGISTRY_LOCK[0], "b": _REGISTRY_LOCK[1]})
+
+
+def _model_row(conn: Connection, where) -> dict | None:
+    row = conn.execute(sa.select(*[models.c[c] for c in _MODEL_COLUMNS]).where(where)
+                       ).mappings().first()
+    return dict(row) if row else None
 
 
 def register_model(store: Store, *, version: str, path, file_hash: str, physics_version: str,
                    metrics: dict, training_set_hash: str | None = None,
-                   conn: Connection | None = None) -> int:
+                   sidecar_hash: str | None = None, conn: Connection | None = None) -> int:
     """Add a model to the registry as a ``candidate``; return its id.
+
+    A row only: :func:`add_model_version` also installs the files (what railtwin does).
 
     Raises
     ------
@@ -1619,8 +1658,9 @@ def register_model(store: Store, *, version: str, path, file_hash: str, physics_
         The version is already registered.
     """
     values = dict(version=str(version), path=str(path), file_hash=str(file_hash),
-                  training_set_hash=training_set_hash, physics_version=str(physics_version),
-                  metrics=jsonable(metrics), status="candidate", created_utc=utcnow())
+                  sidecar_hash=sidecar_hash, training_set_hash=training_set_hash,
+                  physics_version=str(physics_version), metrics=jsonable(metrics),
+                  status="candidate", created_utc=utcnow())
 
     def _do(c):
         if c.execute(sa.select(models.c.id).where(models.c.version == values["version"])
@@ -1657,18 +1697,267 @@ def promote_model(store: Store, version: str, *, reason: str,
         _do(c)
 
 
+def add_model_version(conn: Connection, src, *, models_dir=None, version: str | None = None,
+                      serve: bool = False, reason: str | None = None,
+                      metrics: dict | None = None, training_set_hash: str | None = None,
+                      expect_served_id: int | None = -1) -> dict:
+    """Install a model's files as a registry version and record it, inside transaction ``conn``.
+
+    The atomic promotion: the files are written to their version path, verified and renamed
+    (:func:`surrogate.registry.install_model`) while the transaction is open, then the row is
+    inserted (``candidate``) and, with ``serve``, made the served model (the previous one
+    retired); the caller's commit makes all of it visible at once. A crash before the commit
+    leaves the registry as it was (files at an unreferenced version path, which a rerun
+    reuses); the served model's own files are never touched.
+
+    Parameters
+    ----------
+    conn : sqlalchemy.engine.Connection
+        An open transaction (``with store.begin() as conn``).
+    src : path
+        The model (``NAME`` of ``NAME.pt`` + ``NAME.json``).
+    models_dir : path, optional
+        Folder of the registry's files (default :func:`default_models_dir`).
+    version : str, optional
+        Registry version (default ``{src name}-{first 12 hex digits of the weights' hash}``).
+    serve : bool
+        Make it the served model.
+    reason : str, optional
+        Why it is served (``promoted_reason``).
+    metrics : dict, optional
+        What to record (default :func:`surrogate.registry.registry_metrics` of its sidecar).
+    training_set_hash : str, optional
+        Default the sidecar's ``dataset_hash``.
+    expect_served_id : int or None
+        With ``serve``: the id of the served model the decision was made against (None: there
+        was none); if another model is served now, nothing is changed and an error is raised.
+        -1 (default): not checked.
+
+    Returns
+    -------
+    dict
+        The registry row.
+
+    Raises
+    ------
+    InputError
+        A model that does not load; a version registered with other files; the served model
+        changed meanwhile (``expect_served_id``).
+    """
+    from surrogate.model import model_base
+    from surrogate.registry import install_model, read_sidecar, registry_metrics
+
+    _lock_registry(conn)
+    src = model_base(src)
+    side = read_sidecar(src)
+    digest = side.get("weights_sha256") or ""
+    version = version or f"{src.name}-{str(digest)[:12]}"
+    if serve and expect_served_id != -1:
+        now = conn.execute(sa.select(models.c.id).where(models.c.status == "served")).scalar()
+        if now != expect_served_id:
+            raise InputError(f"the served model changed while this decision was made (it was "
+                             f"id {expect_served_id}, it is id {now}); nothing was promoted",
+                             field="version")
+    old = _model_row(conn, models.c.version == version)
+    dest = Path(old["path"]) if old else Path(models_dir or default_models_dir()) / version
+    hashes = install_model(src, dest.absolute())
+    if old is not None and old["file_hash"] != hashes["file_hash"]:
+        raise InputError(f"model version {version!r} is registered with other weights "
+                         f"({old['file_hash'][:12]}...)", field="version")
+    if old is None:
+        register_model(None, version=version, path=dest.absolute(),
+                       file_hash=hashes["file_hash"], sidecar_hash=hashes["sidecar_hash"],
+                       physics_version=str(side.get("physics_version")),
+                       metrics=registry_metrics(side) if metrics is None else metrics,
+                       training_set_hash=training_set_hash or side.get("dataset_hash"),
+                       conn=conn)
+    if serve:
+        promote_model(None, version, reason=reason or "promoted", conn=conn)
+    log.info("registry: %s %s (%s)", "served" if serve else "registered", version,
+             hashes["file_hash"][:12])
+    return _model_row(conn, models.c.version == version)
+
+
+#: Why the shipped model is served when the registry is first used.
+SHIPPED_REASON = ("the shipped model (models/tgamma_ensemble), registered as served on first "
+                  "use of the registry, with the metrics its training recorded")
+
+
 def served_model(store: Store) -> dict | None:
     """The registry row of the served model, or None."""
     with store.engine.connect() as conn:
-        row = conn.execute(sa.select(*[models.c[c] for c in _MODEL_COLUMNS])
-                           .where(models.c.status == "served")).mappings().first()
-    return dict(row) if row else None
+        return _model_row(conn, models.c.status == "served")
+
+
+def served_model_entry(store: Store, *, models_dir=None, shipped=None) -> dict:
+    """The served model's registry row; on first use the shipped model becomes it.
+
+    When the registry is empty, the shipped model (``shipped``, default
+    ``models/tgamma_ensemble``) is installed into ``models_dir`` (:func:`add_model_version`)
+    and registered as served with its recorded metrics, in one transaction.
+
+    Raises
+    ------
+    InputError
+        A registry with versions but none served; a shipped model that does not load.
+    """
+    row = served_model(store)
+    if row is not None:
+        return row
+    from surrogate.model import DEFAULT_MODEL
+
+    with store.begin() as conn:
+        _lock_registry(conn)
+        row = _model_row(conn, models.c.status == "served")
+        if row is not None:
+            return row
+        if conn.execute(sa.select(sa.func.count()).select_from(models)).scalar():
+            raise InputError("the registry has model versions but none is served: promote "
+                             "one with `railtwin models register PATH --serve`",
+                             file=display_url(store.url), field="models")
+        return add_model_version(conn, DEFAULT_MODEL if shipped is None else shipped,
+                                 models_dir=models_dir, serve=True, reason=SHIPPED_REASON)
+
+
+def load_served_model(store: Store, *, models_dir=None):
+    """The served model, loaded from the files the registry names, verified by hash.
+
+    What the scan and the app use with a store (:func:`served_model_entry` registers the
+    shipped model on first use). The weights are read with ``weights_only=True``.
+
+    Returns
+    -------
+    (surrogate.model.TgammaEnsemble, dict)
+        The model and its registry row.
+
+    Raises
+    ------
+    InputError
+        A file missing or not matching the registry's hashes (refused, naming the file).
+    """
+    from surrogate.registry import load_verified_model
+
+    row = served_model_entry(store, models_dir=models_dir)
+    model = load_verified_model(row["path"], file_hash=row["file_hash"],
+                                sidecar_hash=row["sidecar_hash"], version=row["version"])
+    return model, row
 
 
 def list_models(store: Store) -> pd.DataFrame:
     """The registry, oldest first."""
     return _read(store, sa.select(*[models.c[c] for c in _MODEL_COLUMNS]).order_by(models.c.id),
                  _MODEL_COLUMNS)
+
+
+# --------------------------------------------------------------------------------------------
+# Retraining runs, gate decisions, damage calibrations (written by surrogate.retrain)
+# --------------------------------------------------------------------------------------------
+_RUN_COLUMNS = ["id", "started_utc", "finished_utc", "status", "served_model_id",
+                "candidate_model_id", "training_set_hash", "settings", "message", "work_key"]
+_GATE_COLUMNS = ["id", "retrain_run_id", "gate", "decision", "candidate_metrics",
+                 "served_metrics", "reason", "decided_utc"]
+_CALIBRATION_COLUMNS = ["id", "version", "rail_grade", "method", "parameters", "uncertainty",
+                        "cv_metrics", "inspections_hash", "status", "created_utc",
+                        "promoted_utc", "reason", "retrain_run_id", "retired_utc"]
+
+
+def start_retrain_run(store: Store, *, settings: dict, work_key: str | None = None,
+                      served_model_id: int | None = None) -> int:
+    """Record a retraining run as ``running``; runs left ``running`` by a process that was
+    killed (the caller holds the retraining lock, so none is alive) become ``failed``."""
+    with store.begin() as conn:
+        now = utcnow()
+        conn.execute(retrain_runs.update().where(retrain_runs.c.status == "running").values(
+            status="failed", finished_utc=now,
+            message="interrupted (the process ended without finishing; a later run resumed "
+                    "its work)"))
+        return int(conn.execute(retrain_runs.insert().values(
+            started_utc=now, status="running", settings=jsonable(settings), work_key=work_key,
+            served_model_id=served_model_id).returning(retrain_runs.c.id)).scalar_one())
+
+
+def finish_retrain_run(store_or_conn, run_id: int, *, status: str, message: str,
+                       **values) -> None:
+    """Set a run's final status (``done`` / ``failed``), message and other columns."""
+    stmt = retrain_runs.update().where(retrain_runs.c.id == int(run_id)).values(
+        status=status, message=message, finished_utc=utcnow(),
+        **{k: jsonable(v) if k == "settings" else v for k, v in values.items()})
+    if isinstance(store_or_conn, Store):
+        with store_or_conn.begin() as conn:
+            conn.execute(stmt)
+    else:
+        store_or_conn.execute(stmt)
+
+
+def update_retrain_run(conn: Connection, run_id: int, **values) -> None:
+    """Set columns of a run (inside ``conn``)."""
+    conn.execute(retrain_runs.update().where(retrain_runs.c.id == int(run_id)).values(
+        **{k: jsonable(v) if k == "settings" else v for k, v in values.items()}))
+
+
+def add_gate_decision(conn: Connection, run_id: int, *, gate: str, decision: str,
+                      candidate_metrics: dict, served_metrics: dict, reason: str) -> int:
+    """Record a gate's decision (``promote`` / ``keep``) with both sets of metrics."""
+    return int(conn.execute(gate_decisions.insert().values(
+        retrain_run_id=int(run_id), gate=gate, decision=decision,
+        candidate_metrics=jsonable(candidate_metrics), served_metrics=jsonable(served_metrics),
+        reason=str(reason), decided_utc=utcnow()).returning(gate_decisions.c.id)).scalar_one())
+
+
+def add_calibration(conn: Connection, *, version: str, rail_grade: str, method: str,
+                    parameters: dict, uncertainty: dict, cv_metrics: dict,
+                    inspections_hash: str, retrain_run_id: int | None = None,
+                    serve: bool = False, reason: str | None = None) -> int:
+    """Store a damage calibration (``candidate``; with ``serve`` the served one of its rail
+    grade, the previous one retired) inside ``conn``; return its id."""
+    _lock_registry(conn)
+    now = utcnow()
+    cid = int(conn.execute(damage_calibrations.insert().values(
+        version=version, rail_grade=rail_grade, method=method,
+        parameters=jsonable(parameters), uncertainty=jsonable(uncertainty),
+        cv_metrics=jsonable(cv_metrics), inspections_hash=inspections_hash,
+        status="candidate", created_utc=now, reason=reason,
+        retrain_run_id=retrain_run_id).returning(damage_calibrations.c.id)).scalar_one())
+    if serve:
+        dc = damage_calibrations
+        conn.execute(dc.update().where(dc.c.status == "served", dc.c.rail_grade == rail_grade)
+                     .values(status="retired", retired_utc=now))
+        conn.execute(dc.update().where(dc.c.id == cid).values(status="served",
+                                                               promoted_utc=now))
+    return cid
+
+
+def served_calibration(store: Store, rail_grade: str) -> dict | None:
+    """The served damage calibration of a rail grade (its row, JSON decoded), or None."""
+    with store.engine.connect() as conn:
+        row = conn.execute(sa.select(*[damage_calibrations.c[c] for c in _CALIBRATION_COLUMNS])
+                           .where(damage_calibrations.c.status == "served",
+                                  damage_calibrations.c.rail_grade == rail_grade)
+                           ).mappings().first()
+    if row is None:
+        return None
+    out = dict(row)
+    for k in ("parameters", "uncertainty", "cv_metrics"):
+        out[k] = from_jsonable(out[k])
+    return out
+
+
+def list_retrain_runs(store: Store) -> pd.DataFrame:
+    """The retraining runs, oldest first."""
+    return _read(store, sa.select(*[retrain_runs.c[c] for c in _RUN_COLUMNS])
+                 .order_by(retrain_runs.c.id), _RUN_COLUMNS)
+
+
+def list_gate_decisions(store: Store) -> pd.DataFrame:
+    """The gates' decisions, oldest first."""
+    return _read(store, sa.select(*[gate_decisions.c[c] for c in _GATE_COLUMNS])
+                 .order_by(gate_decisions.c.id), _GATE_COLUMNS)
+
+
+def list_calibrations(store: Store) -> pd.DataFrame:
+    """The damage calibrations, oldest first."""
+    return _read(store, sa.select(*[damage_calibrations.c[c] for c in _CALIBRATION_COLUMNS])
+                 .order_by(damage_calibrations.c.id), _CALIBRATION_COLUMNS)
 
 
 __all__ = [
@@ -1679,5 +1968,8 @@ __all__ = [
     "list_ingests", "save_scan", "list_scans", "load_scan", "scan_rates", "remap_segments",
     "accumulated_damage", "damage_state", "parse_iso_date", "register_model", "promote_model",
     "served_model", "list_models", "jsonable", "from_jsonable", "file_sha256", "sha256_bytes",
-    "utcnow",
+    "utcnow", "MODELS_ENV", "default_models_dir", "add_model_version", "served_model_entry",
+    "load_served_model", "start_retrain_run", "finish_retrain_run", "update_retrain_run",
+    "add_gate_decision", "add_calibration", "served_calibration", "list_retrain_runs",
+    "list_gate_decisions", "list_calibrations",
 ]

@@ -1,16 +1,22 @@
 import copy
+import hashlib
 import json
 import logging
+from pathlib import Path
 
 import pandas as pd
+import pytest
 
 from physics.conditions import COLUMNS
+from physics.errors import InputError
 from physics.version import FINGERPRINT_ATOL_N, compare_fingerprints, physics_fingerprint
+from surrogate import store as st
 from surrogate.doe import sobol_plan
 from surrogate.generate import physics_version
 from surrogate.model import TgammaEnsemble
 from surrogate.registry import is_stale, list_models, read_sidecar, staleness
 from tests.surrogate.analytic import analytic_tgamma, constant_balance
+from tests.surrogate.store_db import sqlite_url  # noqa: F401 - fixture
 
 
 def _shifted(record, delta_n, probe=3, column=0):
@@ -67,3 +73,68 @@ def test_fingerprint_comparison_reasons():
     assert len(fp["tgamma_n"]) == len(fp["probes"]) >= 12
     assert all(len(row) == len(fp["columns"]) == 12 for row in fp["tgamma_n"])
     assert fp["tgamma_n"] == [[round(v, 3) for v in row] for row in fp["tgamma_n"]]
+
+
+# ------------------------------------------------------------------ the registry in the store
+def _tiny_model(tmp_path, name="tiny", seed=0):
+    plan = sobol_plan(64, seed=seed, coupler_balance=constant_balance)[list(COLUMNS)]
+    model = TgammaEnsemble(n_members=2, hidden=(8,), max_epochs=2, random_state=seed).fit(
+        plan, analytic_tgamma(plan))
+    meta = {"physics_version": physics_version(analytic_tgamma), "dataset_hash": "d" * 64,
+            "metrics": {"network": {"worst": {"r2": 0.5, "mae_n": 3.0}},
+                        "regime_agreement": {"overall": 0.9}}}
+    return model.save(tmp_path / name, metadata=meta)
+
+
+def test_store_registry_serves_the_shipped_model_verified(tmp_path, sqlite_url):  # noqa: F811
+    shipped = _tiny_model(tmp_path)
+    models_dir = tmp_path / "registry"
+    with st.open_store(sqlite_url) as s:
+        assert st.served_model(s) is None
+        row = st.served_model_entry(s, models_dir=models_dir, shipped=shipped)
+        # first use: the shipped model installed and served, with its recorded metrics
+        assert row["status"] == "served" and row["promoted_reason"] == st.SHIPPED_REASON
+        assert row["metrics"]["worst_mae_n"] == 3.0 and row["training_set_hash"] == "d" * 64
+        path = Path(row["path"])
+        assert path.parent == models_dir.absolute()
+        assert row["file_hash"] == hashlib.sha256(path.with_suffix(".pt").read_bytes()
+                                                  ).hexdigest()
+        assert st.served_model_entry(s, models_dir=models_dir)["id"] == row["id"]  # once
+        model, again = st.load_served_model(s)
+        assert again["version"] == row["version"]
+        assert model.predict(sobol_plan(4, seed=3)[list(COLUMNS)]).shape[0] == 4
+        # the same version again installs nothing new; another model at its path is refused
+        with s.begin() as conn:
+            assert st.add_model_version(conn, shipped, models_dir=models_dir)["id"] == row["id"]
+        # a changed weights file or sidecar is refused with the file named
+        side = path.with_suffix(".json")
+        text = side.read_text()
+        side.write_text(text.replace('"mae_n": 3.0', '"mae_n": 2.0'))
+        with pytest.raises(InputError, match=r"does not match the registry's model .*refused"):
+            st.load_served_model(s)
+        side.write_text(text)
+        pt = path.with_suffix(".pt")
+        blob = pt.read_bytes()
+        pt.write_bytes(blob[:-10] + bytes(10))
+        with pytest.raises(InputError) as err:
+            st.load_served_model(s)
+        assert err.value.file == str(pt) and "SHA-256" in str(err.value)
+        pt.write_bytes(blob)
+        assert st.load_served_model(s)[1]["id"] == row["id"]
+
+
+def test_promotion_checks_the_served_model_did_not_change(tmp_path, sqlite_url):  # noqa: F811
+    a, b = _tiny_model(tmp_path, "a", 0), _tiny_model(tmp_path, "b", 1)
+    with st.open_store(sqlite_url) as s:
+        first = st.served_model_entry(s, models_dir=tmp_path / "reg", shipped=a)
+        with pytest.raises(InputError, match="served model changed"), s.begin() as conn:
+            st.add_model_version(conn, b, models_dir=tmp_path / "reg", serve=True,
+                                 reason="x", expect_served_id=first["id"] + 5)
+        assert len(st.list_models(s)) == 1  # rolled back whole
+        with s.begin() as conn:
+            row = st.add_model_version(conn, b, models_dir=tmp_path / "reg", serve=True,
+                                       reason="better", expect_served_id=first["id"])
+        reg = st.list_models(s).set_index("version")
+        assert reg.loc[row["version"], "status"] == "served"
+        assert reg.loc[first["version"], "status"] == "retired"
+        assert reg.loc[row["version"], "promoted_reason"] == "better"
