@@ -161,6 +161,105 @@ def _cmd_ingest(args) -> int:
     return 0
 
 
+def _print_metrics(label: str, m: dict) -> None:
+    print(f"    {label:<28s} MAE {m['mae_n']:.3f} N, worst wheel MAE "
+          f"{m.get('worst_mae_n', float('nan')):.3f} N, regime agreement "
+          f"{100 * m['regime_agreement']:.2f} % ({m['n']} conditions)")
+
+
+def _cmd_retrain(args) -> int:
+    from surrogate.retrain import RetrainSettings, retrain
+    from surrogate.store import display_url, open_store
+
+    parts = ("surrogate", "calibration") if args.part == "both" else (args.part,)
+    settings = RetrainSettings(parts=parts, budget=args.budget, epochs=args.epochs,
+                               init=args.init, rail_grade=args.rail_grade, seed=args.seed,
+                               friction_coefficient=args.friction,
+                               held_out_tolerance=args.held_out_tolerance)
+    with open_store(args.db) as store:
+        print(f"retrain: store {display_url(store.url)}")
+        with progress_bar("retrain", not args.quiet) as cb:
+            r = retrain(store, settings=settings, work_dir=args.work, models_dir=args.models_dir,
+                        train_path=args.train, n_jobs=args.jobs, scheduler=args.scheduler,
+                        on_progress=cb)
+    print(f"retrain: run {r['run_id']} in {r['wall_time_s']:.1f} s")
+    cal = r["parts"].get("calibration")
+    if cal is not None:
+        if cal["status"] == "done":
+            c, b = cal["cv"]["calibrated"], cal["cv"]["uncalibrated"]
+            print(f"  calibration {cal['version']}: {cal['decision']} "
+                  f"({cal['n_inspections']} inspections, {cal['n_depth']} with a depth); "
+                  f"held-out class MAE {c['class_mae']:.3f} vs {b['class_mae']:.3f} "
+                  f"uncalibrated, depth MAE {c['depth_mae_mm']:.3f} vs "
+                  f"{b['depth_mae_mm']:.3f} mm")
+        else:
+            print(f"  calibration: skipped ({cal['reason']})")
+    sur = r["parts"].get("surrogate")
+    if sur is not None:
+        if sur["status"] == "done":
+            for t in sur["tracking"]:
+                if t.get("used"):
+                    print(f"  log {t['log_id']}: replayed by the logged notch, speed "
+                          f"{t['speed_rms_kmh']:.2f} km/h RMS ({t['speed_max_kmh']:.1f} max) "
+                          f"from the log, running time {t['time_lts_s']:.0f} s vs "
+                          f"{t['time_log_s']:.0f} s")
+                else:
+                    print(f"  log {t['log_id']}: left out ({t['reason']})")
+            print(f"  surrogate: {sur['n_candidates']} conditions replayed "
+                  f"({sur['n_out_of_domain']} outside the served model's domain), "
+                  f"{sur['n_selected']} selected, {sur['n_labelled']} labelled now by the "
+                  f"physics ({sur['n_label_failures']} failed), candidate "
+                  f"{sur['candidate']}")
+            for who in ("served", "candidate"):
+                for name in ("held_out", "new_points"):
+                    _print_metrics(f"{who} on {name.replace('_', ' ')}:",
+                                   sur["metrics"][who][name])
+            print(f"  surrogate gate: {sur['decision']} ({sur['reason']})")
+        else:
+            print(f"  surrogate: skipped ({sur['reason']})")
+    return 0
+
+
+def _cmd_models(args) -> int:
+    from surrogate import store as st
+
+    if args.action == "files":
+        from surrogate.registry import list_models
+
+        table = list_models(args.folder)
+        for row in table.itertuples():
+            print(f"{row.name}: {row.path} (physics {row.physics_version}"
+                  f"{', STALE' if row.stale else ''}; worst R2 {row.worst_r2}, worst MAE "
+                  f"{row.worst_mae_n} N)")
+        return 0
+    with st.open_store(args.db) as store:
+        if args.action == "register":
+            if not args.path:
+                raise InputError("register needs the model PATH", field="path")
+            with store.begin() as conn:
+                row = st.add_model_version(conn, args.path, models_dir=args.models_dir,
+                                           version=args.version, serve=args.serve,
+                                           reason=args.reason or "registered by hand "
+                                           "(railtwin models register --serve)")
+            print(f"models: {row['version']} registered as {row['status']} "
+                  f"({row['path']})")
+            return 0
+        served = st.served_model_entry(store, models_dir=args.models_dir)
+        if args.action == "verify":
+            _, row = st.load_served_model(store, models_dir=args.models_dir)
+            print(f"models: the served model {row['version']} matches the registry "
+                  f"(weights {row['file_hash'][:12]}..., sidecar "
+                  f"{(row['sidecar_hash'] or '?')[:12]}...)")
+            return 0
+        for row in st.list_models(store).itertuples():
+            m = row.metrics or {}
+            print(f"{row.id:4d} {row.status:9s} {row.version}  worst MAE "
+                  f"{m.get('worst_mae_n')} N, regime {m.get('regime_agreement')}; "
+                  f"{row.promoted_reason or ''}")
+        print(f"served: {served['version']}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="railtwin", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="log progress details")
@@ -268,6 +367,71 @@ def build_parser() -> argparse.ArgumentParser:
                    help="route file to store and use for records naming its stem")
     add_db_option(p)
     p.set_defaults(func=_cmd_ingest)
+
+    p = sub.add_parser("retrain", help="the gated offline job: damage calibration from the "
+                                       "inspections, surrogate from the operation logs",
+                       description="Replay every operation log in the store by the LTS, "
+                                   "label the conditions where the served surrogate is out "
+                                   "of its domain or most uncertain with the physics, train a "
+                                   "candidate and promote it only if it is no worse on the "
+                                   "served model's held-out set and better on the new points; "
+                                   "fit a damage calibration to the inspections and keep it "
+                                   "only if it predicts held-out inspections better than none. "
+                                   "Decisions and metrics go to the store; a killed run "
+                                   "resumes when rerun.")
+    p.add_argument("--part", choices=["both", "surrogate", "calibration"], default="both",
+                   help="which part(s) to run (default both)")
+    p.add_argument("--train", default=None, help="train TOML of the logged runs (default "
+                                                 "data/trains/<the log's train>.toml)")
+    p.add_argument("--budget", type=int, default=240,
+                   help="new conditions to label with the physics, at most (default 240)")
+    p.add_argument("--epochs", type=int, default=60,
+                   help="candidate's epochs at most (default 60)")
+    p.add_argument("--init", choices=["served", "scratch"], default="served",
+                   help="served: fine-tune from the served weights (default); scratch: train "
+                        "afresh with its hyperparameters")
+    p.add_argument("--held-out-tolerance", type=float, default=0.02, metavar="FRACTION",
+                   help="the candidate's held-out MAE may exceed the served one's by this "
+                        "fraction (default 0.02)")
+    p.add_argument("--rail-grade", default="premium", choices=["premium", "normal"],
+                   help="rail grade of the regime agreement and the calibration")
+    p.add_argument("--friction", type=float, default=None, metavar="MU",
+                   help="peak friction of the replayed conditions (default: the route's "
+                        "column, else 0.44)")
+    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--jobs", type=int, default=-1, help="labelling processes (-1 = all cores)")
+    p.add_argument("--scheduler", default=None,
+                   help="Dask scheduler address (tcp://host:port) for the labelling")
+    p.add_argument("--work", default=None, metavar="DIR",
+                   help="work folder of the runs (default $RAILTWIN_RETRAIN_DIR, else beside "
+                        "the default store)")
+    p.add_argument("--models-dir", default=None, metavar="DIR",
+                   help="folder of the registry's model files (default $RAILTWIN_MODELS_DIR, "
+                        "else beside the default store)")
+    add_db_option(p)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_retrain)
+
+    p = sub.add_parser("models", help="the model registry: list, verify, register",
+                       description="list: the registry's versions (the served one last); "
+                                   "verify: check the served model's files against the "
+                                   "registry's hashes; register PATH [--serve]: install a "
+                                   "model as a version (write, verify hash, rename, registry "
+                                   "row in one transaction); files: the model files of a "
+                                   "folder (default models/) and whether they are stale.")
+    p.add_argument("action", choices=["list", "verify", "register", "files"])
+    p.add_argument("path", nargs="?", default=None, help="register: the model (NAME of "
+                                                         "NAME.pt + NAME.json)")
+    p.add_argument("--serve", action="store_true", help="register: make it the served model")
+    p.add_argument("--reason", default=None, help="register --serve: why")
+    p.add_argument("--version", default=None, help="register: version name (default NAME-"
+                                                   "<weights hash>)")
+    p.add_argument("--folder", default=None, help="files: folder (default models/)")
+    p.add_argument("--models-dir", default=None, metavar="DIR",
+                   help="folder of the registry's model files (default $RAILTWIN_MODELS_DIR, "
+                        "else beside the default store)")
+    add_db_option(p)
+    p.set_defaults(func=_cmd_models)
     return parser
 
 

@@ -44,6 +44,7 @@ References
 Ahmad et al. (2023), VSD, doi:10.1080/00423114.2023.2237620, sections 2, 3 and 6.
 """
 
+from surrogate.scan.calibration import DamageCalibration, apply_calibration
 from surrogate.scan.engine import (
     ScanResult,
     initial_damage_on_grid,
@@ -76,4 +77,5 @@ __all__ = ["SCAN_FORMAT", "RAILS", "SEGMENT_COLUMNS", "SEGMENT_COLUMN_DOCS", "PL
            "VehicleDamageModel", "SurrogateDamageModel", "LocomotiveFractionDamageModel",
            "ScanResult", "scan_route", "segment_edges", "pad_route", "initial_damage_on_grid",
            "grinding_plan", "merge_stretches", "load_initial_damage", "plot_rcf_along_route",
-           "write_outputs", "scan_to_dir", "scan_network"]
+           "write_outputs", "scan_to_dir", "scan_network", "DamageCalibration",
+           "apply_calibration"]

@@ -11,6 +11,7 @@ import logging
 from pathlib import Path
 
 from physics.errors import InputError
+from surrogate.scan.calibration import apply_calibration
 from surrogate.scan.engine import scan_route
 from surrogate.scan.report import (
     _jsonable,
@@ -99,7 +100,7 @@ def _default_train_path():
 
 
 def scan_to_dir(route_path, out_dir, *, train_path=None, model_path=None, settings=None,
-                initial_damage_path=None, on_progress=None) -> dict:
+                initial_damage_path=None, on_progress=None, calibration=None) -> dict:
     """Scan one route file and write the outputs to ``out_dir`` (atomically); return the summary.
 
     Parameters
@@ -114,6 +115,9 @@ def scan_to_dir(route_path, out_dir, *, train_path=None, model_path=None, settin
     initial_damage_path : path, optional
         CSV ``start_m, end_m, rail, damage`` (:func:`load_initial_damage`).
     on_progress : callable(done, total), optional
+    calibration : surrogate.scan.calibration.DamageCalibration, optional
+        A damage calibration to apply (:func:`surrogate.scan.calibration.apply_calibration`:
+        calibrated depth and class of the initial damage; the summary names it).
     """
     settings = ScanSettings() if settings is None else settings
     train_path = _default_train_path() if train_path is None else train_path
@@ -122,7 +126,10 @@ def scan_to_dir(route_path, out_dir, *, train_path=None, model_path=None, settin
     with atomic_output_dir(out_dir) as tmp:
         result = _scan_one(route_path, train_path, model_path, settings,
                            initial_damage=initial, on_progress=on_progress)
-        summary = write_outputs(_with_model_info(result, info), tmp)
+        result = _with_model_info(result, info)
+        if calibration is not None:
+            result = apply_calibration(result, calibration)
+        summary = write_outputs(result, tmp)
     return summary
 
 
