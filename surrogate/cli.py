@@ -175,7 +175,8 @@ def _cmd_retrain(args) -> int:
     settings = RetrainSettings(parts=parts, budget=args.budget, epochs=args.epochs,
                                init=args.init, rail_grade=args.rail_grade, seed=args.seed,
                                friction_coefficient=args.friction,
-                               held_out_tolerance=args.held_out_tolerance)
+                               held_out_tolerance=args.held_out_tolerance,
+                               chunk_size=args.chunk_size, learning_rate=args.learning_rate)
     with open_store(args.db) as store:
         print(f"retrain: store {display_url(store.url)}")
         with progress_bar("retrain", not args.quiet) as cb:
@@ -215,6 +216,8 @@ def _cmd_retrain(args) -> int:
                     _print_metrics(f"{who} on {name.replace('_', ' ')}:",
                                    sur["metrics"][who][name])
             print(f"  surrogate gate: {sur['decision']} ({sur['reason']})")
+            t = sur["timings_s"]
+            print("  timings: " + ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in t.items()))
         else:
             print(f"  surrogate: skipped ({sur['reason']})")
     return 0
@@ -387,6 +390,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="new conditions to label with the physics, at most (default 240)")
     p.add_argument("--epochs", type=int, default=60,
                    help="candidate's epochs at most (default 60)")
+    p.add_argument("--learning-rate", type=float, default=3e-4,
+                   help="candidate's initial learning rate (default 3e-4: a tenth of a fresh "
+                        "training's, for fine-tuning)")
     p.add_argument("--init", choices=["served", "scratch"], default="served",
                    help="served: fine-tune from the served weights (default); scratch: train "
                         "afresh with its hyperparameters")
@@ -399,6 +405,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="peak friction of the replayed conditions (default: the route's "
                         "column, else 0.44)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--chunk-size", type=int, default=20,
+                   help="conditions per labelling chunk (what a crash can lose; default 20)")
     p.add_argument("--jobs", type=int, default=-1, help="labelling processes (-1 = all cores)")
     p.add_argument("--scheduler", default=None,
                    help="Dask scheduler address (tcp://host:port) for the labelling")

@@ -830,7 +830,9 @@ def _check_physics(side: dict, version: str, physics_fn, served: dict) -> None:
                          f"{version!r}: a training set cannot mix them; rebuild the set and "
                          "train afresh (railtwin generate, railtwin train)",
                          field="physics_version")
-    if physics_fn is _default_physics():
+    import physics
+
+    if physics_fn is physics.tgamma:
         reason = staleness(side)
         if reason is not None:
             raise InputError(f"the served model {served['version']!r} is stale ({reason}); "

@@ -13,7 +13,7 @@ as ``kill -9`` would, so nothing is flushed or cleaned up):
 - ``fsync:GLOB:N``: just before the N-th ``os.fsync`` of a file whose name matches GLOB;
 - ``step:N``: at the N-th optimiser step of training (mid-training).
 
-``--physics analytic`` makes ``generate`` run the analytic stand-in physics
+``--physics analytic`` makes ``generate`` and ``retrain`` run the analytic stand-in physics
 (tests/surrogate/analytic.py) instead of ``physics.tgamma``; ``slow`` the same, sleeping
 ``RAILTWIN_CRASH_SLEEP`` seconds per chunk and writing a marker ``PID.FIRST_ID`` into the folder
 ``RAILTWIN_CRASH_MARKERS`` when a chunk starts (so a test knows a worker is busy).
@@ -115,6 +115,9 @@ def use_physics(name: str) -> None:
     from tests.surrogate.analytic import analytic_tgamma
 
     fn = {"analytic": analytic_tgamma, "slow": crash.slow_analytic}[name]
+    import surrogate.retrain as rt
+
+    rt._default_physics = lambda: fn  # what `railtwin retrain` labels new points with
     original = gen.generate
 
     def generate(*args, **kwargs):  # what `railtwin generate` calls, with this physics
