@@ -32,9 +32,10 @@ store (:mod:`surrogate.store`) and uses the surrogate core; the CLI only parses 
    set (the served model's test ids) and on the new test points. Promote only if the
    candidate is no worse on the held-out set (MAE within ``held_out_tolerance``, relative,
    and damage-regime agreement within ``regime_tolerance``) and has a lower MAE on the new
-   points. Both sets of metrics and the decision go to the store (``gate_decisions``,
-   ``retrain_runs``, the candidate's ``models`` row), and a promotion is atomic
-   (:func:`surrogate.store.add_model_version`).
+   points, by more than their sampling noise (the bootstrap 95 % interval of the paired
+   difference below zero: :func:`paired_difference`). Both sets of metrics and the decision
+   go to the store (``gate_decisions``, ``retrain_runs``, the candidate's ``models`` row), and
+   a promotion is atomic (:func:`surrogate.store.add_model_version`).
 
 **b. Damage calibration** (:func:`retrain_calibration`): the predicted accumulated damage at
 each inspection's date and place (:func:`surrogate.store.damage_state` from the stored scans of
@@ -42,7 +43,9 @@ the rail grade) against the inspected crack depth: an isotonic regression of dep
 damage (monotone: more predicted damage never means a shallower crack, and nothing else is
 assumed about the shape), per rail grade, with its uncertainty (held-out residual quantiles and
 a bootstrap band), cross-validated by site; kept (served) only if it classifies held-out
-inspections better than no calibration (the mean absolute error in Table 1 classes).
+inspections better than no calibration: a lower mean absolute error in Table 1 classes, by
+more than the sampling noise (the bootstrap 95 % interval over sites of the difference below
+zero).
 
 Crash safety (issue 14): a run holds a lock on its work folder; everything it computes is kept
 there (the replayed conditions, the selection, the labels folder, the candidate), written
@@ -210,6 +213,13 @@ class RetrainSettings:
         """The settings that change what the surrogate part computes (its work key)."""
         skip = {"parts", "cv_folds", "min_inspections"}
         return {k: v for k, v in self.describe().items() if k not in skip}
+
+    def _labels_key(self) -> dict:
+        """The settings that change which points are labelled (the work folder's key: a run
+        with other training or gate settings reuses the labels)."""
+        keep = ("budget", "record_interval_s", "time_step_s", "friction_coefficient",
+                "max_tracking_rms_kmh", "chunk_size")
+        return {k: getattr(self, k) for k in keep}
 
 
 def _hash_json(obj) -> str:
@@ -661,7 +671,7 @@ def paired_difference(served_pred, candidate_pred, y: np.ndarray, *, seed: int,
 
 
 def surrogate_gate(served: dict, candidate: dict, *, held_out_tolerance: float,
-                   regime_tolerance: float) -> tuple[str, str]:
+                   regime_tolerance: float, new_points_ci95=None) -> tuple[str, str]:
     """The surrogate gate's decision, ``("promote" | "keep", reason)``.
 
     Parameters
@@ -672,11 +682,15 @@ def surrogate_gate(served: dict, candidate: dict, *, held_out_tolerance: float,
         The candidate's held-out MAE may exceed the served one's by this fraction of it.
     regime_tolerance : float
         ... and its held-out regime agreement fall short by this much.
+    new_points_ci95 : (float, float), optional
+        Bootstrap 95 % interval of MAE_c - MAE_s on the new points (:func:`paired_difference`);
+        when given, "better" also needs its upper end below zero (an improvement beyond the
+        sampling noise of a few dozen points).
 
     Notes
     -----
     Promote iff MAE_c(held) <= (1 + tol) MAE_s(held), agreement_c(held) >= agreement_s(held)
-    - tol_regime, and MAE_c(new) < MAE_s(new).
+    - tol_regime, and MAE_c(new) < MAE_s(new) (with the interval's upper end < 0).
     """
     hs, hc = served["held_out"], candidate["held_out"]
     ns, nc = served["new_points"], candidate["new_points"]
@@ -688,8 +702,11 @@ def surrogate_gate(served: dict, candidate: dict, *, held_out_tolerance: float,
         (hc["regime_agreement"] >= hs["regime_agreement"] - regime_tolerance,
          f"held-out regime agreement {hc['regime_agreement']:.4f} vs "
          f"{hs['regime_agreement']:.4f} (tolerance {regime_tolerance:g})"),
-        (nc["mae_n"] < ns["mae_n"],
-         f"new-point MAE {nc['mae_n']:.3f} N vs {ns['mae_n']:.3f} N (must be lower)"),
+        (nc["mae_n"] < ns["mae_n"] and (new_points_ci95 is None or new_points_ci95[1] < 0),
+         f"new-point MAE {nc['mae_n']:.3f} N vs {ns['mae_n']:.3f} N (must be lower"
+         + ("" if new_points_ci95 is None else
+            f"; difference 95 % interval {new_points_ci95[0]:+.3f} to "
+            f"{new_points_ci95[1]:+.3f} N, must be below 0") + ")"),
     ]
     ok = all(c for c, _ in checks)
     failed = [t for c, t in checks if not c]
@@ -897,8 +914,10 @@ def retrain_surrogate(store: st.Store, run_id: int, settings: RetrainSettings, *
     version = gen.physics_version(physics_fn)
     _check_physics(side, version, physics_fn, served)
     logs_hash = _hash_json(logs)
-    key = _hash_json({"served": [served["version"], served["file_hash"]], "logs": logs,
-                      "settings": settings._surrogate_key(), "physics": version})
+    labels_key = _hash_json({"served": [served["version"], served["file_hash"]],
+                             "logs": logs, "settings": settings._labels_key(),
+                             "physics": version})
+    key = _hash_json({"labels": labels_key, "settings": settings._surrogate_key()})
     done = st.list_retrain_runs(store)
     done = done[(done["work_key"] == key) & (done["status"] == "done")]
     base_retrain = side.get("retrain") or {}
@@ -909,13 +928,13 @@ def retrain_surrogate(store: st.Store, run_id: int, settings: RetrainSettings, *
         return {"status": "skipped", "served": served["version"],
                 "reason": f"the operation logs in the store and the served model are those "
                           f"of an earlier retraining ({why}): nothing new to learn"}
-    work = work_root / f"run-{key[:16]}"
+    work = work_root / f"run-{labels_key[:16]}"
     make_folder(work)
     with store.begin() as conn:
         st.update_retrain_run(conn, run_id, work_key=key, served_model_id=served["id"])
 
     # 1. the conditions seen in operation
-    conditions, tracking = _replays(store, logs, work, settings, key)
+    conditions, tracking = _replays(store, logs, work, settings, labels_key)
     timings["replay_s"] = time.perf_counter() - t0
     progress(0.15)
     if conditions.empty:
@@ -931,7 +950,7 @@ def retrain_surrogate(store: st.Store, run_id: int, settings: RetrainSettings, *
                          "(its dataset hash differs): a folder of it was changed",
                          file=served_parts[0]["path"], field="dataset_hash")
     sel_path = work / "selected.parquet"
-    got = _read_frame(sel_path, key)
+    got = _read_frame(sel_path, labels_key)
     if got is None:
         pred = model.predict(conditions[list(COLUMNS)])
         selected = select_conditions(conditions, pred, budget=settings.budget,
@@ -940,7 +959,7 @@ def retrain_surrogate(store: st.Store, run_id: int, settings: RetrainSettings, *
         selected.insert(0, ID_COLUMN, np.arange(first_id, first_id + len(selected)))
         n_candidates = int(len(conditions))
         _write_frame(selected.reset_index(drop=True), sel_path,
-                     {"format": WORK_FORMAT, "key": key, "n_candidates": n_candidates,
+                     {"format": WORK_FORMAT, "key": labels_key, "n_candidates": n_candidates,
                       "n_out_of_domain": int(pred["out_of_domain"].sum())})
         n_ood = int(pred["out_of_domain"].sum())
     else:
@@ -1027,7 +1046,8 @@ def retrain_surrogate(store: st.Store, run_id: int, settings: RetrainSettings, *
               for name, ids in sets.items()}
     decision, reason = surrogate_gate(metrics["served"], metrics["candidate"],
                                       held_out_tolerance=settings.held_out_tolerance,
-                                      regime_tolerance=settings.regime_tolerance)
+                                      regime_tolerance=settings.regime_tolerance,
+                                      new_points_ci95=paired["new_points"]["ci95_n"])
     timings["evaluation_s"] = time.perf_counter() - t1
     if not reused:
         _save_candidate(candidate, work, served=served, side=side, key=key,
@@ -1271,7 +1291,29 @@ def cross_validate_calibration(data: pd.DataFrame, *, rail_grade: str, folds: in
     base = np.asarray(crack_depth_mm(dmg, rail_grade), dtype=float)
     return {"calibrated": class_metrics(data["severity"], oof, depth),
             "uncalibrated": class_metrics(data["severity"], base, depth),
+            "difference": _class_error_difference(data, oof, base, seed=seed),
             "folds": k, "oof_depth_mm": oof}
+
+
+def _class_error_difference(data, calibrated_mm, base_mm, *, seed: int,
+                            n_boot: int = 1000) -> dict:
+    """Calibrated minus uncalibrated class MAE with a bootstrap 95 % interval over sites
+    (for the record: the gate compares the two means)."""
+    from surrogate.scan.calibration import severity_index, severity_of_depth
+
+    obs = severity_index(data["severity"])
+    d = (np.abs(severity_index(severity_of_depth(calibrated_mm)) - obs)
+         - np.abs(severity_index(severity_of_depth(base_mm)) - obs)).astype(float)
+    sites = data["site"].to_numpy()
+    uniq, inv = np.unique(sites, return_inverse=True)
+    per_site = np.bincount(inv, weights=d)
+    n_site = np.bincount(inv)
+    rng = np.random.default_rng(seed)
+    pick = rng.integers(0, len(uniq), size=(n_boot, len(uniq)))
+    boots = per_site[pick].sum(axis=1) / n_site[pick].sum(axis=1)
+    lo, hi = np.quantile(boots, [0.025, 0.975])
+    return {"class_mae_difference": float(d.mean()), "ci95": [float(lo), float(hi)],
+            "n_sites": int(len(uniq))}
 
 
 def calibration_uncertainty(data: pd.DataFrame, oof_depth_mm: np.ndarray, *, seed: int,
@@ -1363,9 +1405,13 @@ def retrain_calibration(store: st.Store, run_id: int, settings: RetrainSettings)
                          data["crack_depth_mm"].to_numpy(float)[has])
     unc = calibration_uncertainty(data, oof, seed=settings.seed)
     cal, base = cv["calibrated"], cv["uncalibrated"]
-    promote = cal["class_mae"] < base["class_mae"]
+    diff = cv["difference"]
+    # better: a lower held-out class MAE, by more than the sampling noise over the sites
+    promote = cal["class_mae"] < base["class_mae"] and diff["ci95"][1] < 0
     verdict = (f"held-out class MAE {cal['class_mae']:.3f} calibrated vs "
-               f"{base['class_mae']:.3f} without calibration (exact class "
+               f"{base['class_mae']:.3f} without calibration (difference "
+               f"{diff['class_mae_difference']:+.3f}, 95 % interval over sites "
+               f"{diff['ci95'][0]:+.3f} to {diff['ci95'][1]:+.3f}, must be below 0; exact class "
                f"{100 * cal['exact_share']:.0f} % vs {100 * base['exact_share']:.0f} %; "
                f"{cv['folds']}-fold by site, {cal['n']} inspections)")
     reason = verdict if promote else "not kept: " + verdict

@@ -1,0 +1,121 @@
+"""The worked example end to end on the SYNTHETIC field history: ingest, scan with the store,
+retrain, scan again with the damage calibration.
+
+    python data/field/worked_example.py --db /tmp/railtwin-demo.db --out out/worked_example
+
+Each step is what a user runs (data/field/README.md, "Retraining"): ``railtwin ingest`` for the
+four record kinds, a scan of the demo route whose damage rates go into the store, ``railtwin
+retrain`` (the damage calibration and the surrogate, each gated), and a second scan from the
+store's damage state as of the end of the history, by the model the registry now serves, with
+the served calibration applied. ``railtwin scan --db`` is being wired into the CLI elsewhere;
+until it is, :func:`scan_with_store` here does what it will do (load the served model verified
+by hash, start from the damage state, apply the calibration, save the scan), with the
+library's functions. Prints the figures (rows, wall times, the gates' decisions and metrics)
+and writes them to ``OUT/worked_example.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+FIELD = ROOT / "data" / "field"
+ROUTE = ROOT / "data" / "routes" / "demo_heavy_haul_120km.csv"
+TRAIN = "ahmad2023_4l160w"
+#: The damage state of the second scan: the last day of the SYNTHETIC history.
+AS_OF = "2025-12-31"
+
+
+def scan_with_store(store, out_dir, *, as_of=None, use_state: bool = False) -> dict:
+    """Scan the demo route with the served model (verified), optionally from the store's
+    damage state and with the served calibration, and save it into the store."""
+    import pandas as pd
+
+    from surrogate import store as st
+    from surrogate.scan import DamageCalibration, ScanSettings, scan_to_dir
+
+    t0 = time.perf_counter()
+    _, row = st.load_served_model(store)
+    settings = ScanSettings(as_of=as_of) if as_of else ScanSettings()
+    initial, cal = None, None
+    if use_state:
+        state = st.damage_state(store, ROUTE.stem, as_of)
+        initial = Path(out_dir).with_name(Path(out_dir).name + "-state.csv")
+        state[["start_m", "end_m", "rail", "damage"]].to_csv(initial, index=False)
+        rec = st.served_calibration(store, settings.rail_grade)
+        cal = DamageCalibration.from_record(rec) if rec else None
+    summary = scan_to_dir(ROUTE, out_dir, model_path=row["path"], settings=settings,
+                          initial_damage_path=initial, calibration=cal)
+    seg = pd.read_parquet(Path(out_dir) / "segments.parquet")
+    scan_id = st.save_scan(store, route=ROUTE, train=TRAIN, segments=seg,
+                           physics_version=summary["physics_version"],
+                           model_version=row["version"], model_hash=row["file_hash"],
+                           train_mass_kg=summary["train"]["mass_t"] * 1e3,
+                           settings=summary["settings"], wall_time_s=time.perf_counter() - t0,
+                           calibration_id=None if cal is None else cal.id)
+    out = {"scan_id": scan_id, "model": row["version"], "wall_time_s": time.perf_counter() - t0,
+           "calibration": None if cal is None else cal.version}
+    if cal is not None:
+        out["calibrated_severity_counts"] = summary["calibration"]["severity_counts"]
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--db", required=True, help="store (a new SQLite file, or a URL)")
+    parser.add_argument("--out", required=True, help="folder of the scans and the figures")
+    parser.add_argument("--jobs", type=int, default=2, help="labelling processes")
+    args = parser.parse_args(argv)
+
+    from surrogate import store as st
+    from surrogate.cli import main as railtwin
+    from surrogate.retrain import RetrainSettings, retrain
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    figures = {}
+    t0 = time.perf_counter()
+    steps = [["traffic", FIELD / "traffic_trains.csv", FIELD / "traffic_other_mgt.csv",
+              "--route", ROUTE], ["grinding", FIELD / "grinding.csv"],
+             ["inspections", FIELD / "inspections.csv"],
+             ["runs", *sorted((FIELD / "runs").glob("run_*.csv"))]]
+    for step in steps:
+        if railtwin(["ingest", *map(str, step), "--db", args.db]) != 0:
+            return 2
+    figures["ingest_s"] = time.perf_counter() - t0
+    with st.open_store(args.db) as store:
+        figures["scan_before"] = scan_with_store(store, out / "scan")
+        t1 = time.perf_counter()
+        report = retrain(store, settings=RetrainSettings(), n_jobs=args.jobs)
+        figures["retrain_wall_time_s"] = time.perf_counter() - t1
+        figures["retrain"] = report
+        figures["scan_after"] = scan_with_store(store, out / "scan-calibrated", as_of=AS_OF,
+                                                use_state=True)
+        figures["registry"] = st.list_models(store)[
+            ["version", "status", "promoted_reason"]].to_dict("records")
+    sur = report["parts"]["surrogate"]
+    cal = report["parts"]["calibration"]
+    print(f"worked example: ingest {figures['ingest_s']:.1f} s; scan "
+          f"{figures['scan_before']['wall_time_s']:.1f} s; retrain "
+          f"{figures['retrain_wall_time_s']:.1f} s; scan with the state and calibration "
+          f"{figures['scan_after']['wall_time_s']:.1f} s")
+    if cal["status"] == "done":
+        c, b = cal["cv"]["calibrated"], cal["cv"]["uncalibrated"]
+        print(f"  calibration {cal['version']}: {cal['decision']}; held-out class MAE "
+              f"{c['class_mae']:.3f} vs {b['class_mae']:.3f} without; depth MAE "
+              f"{c['depth_mae_mm']:.3f} vs {b['depth_mae_mm']:.3f} mm")
+    if sur["status"] == "done":
+        print(f"  surrogate: {sur['n_labelled']} new points labelled, gate {sur['decision']}: "
+              f"{sur['reason']}")
+    (out / "worked_example.json").write_text(json.dumps(st.jsonable(figures), indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
