@@ -87,6 +87,8 @@ PARTS = ("surrogate", "calibration")
 MIN_SPEED_M_S = 1.0
 #: Resolution of the de-duplicating grid over the condition space (SI, the condition columns;
 #: notch: whole notches).
+#: ``damage_calibrations.method`` of the fits of :func:`retrain_calibration` (<= 64 characters).
+CALIBRATION_METHOD = "isotonic: inspected crack depth [mm] on predicted Miner damage"
 SELECTION_CELL = {"speed_m_s": 0.5, "notch": 1.0, "curvature_1_m": 5e-5, "cant_m": 0.005,
                   "friction_coefficient": 0.01, "coupler_force_n": 10e3}
 
@@ -1430,8 +1432,7 @@ def retrain_calibration(store: st.Store, run_id: int, settings: RetrainSettings)
                   "2 mm x Miner damage (physics.damage.crack_depth_mm)"}
     with store.begin() as conn:
         cid = st.add_calibration(conn, version=version, rail_grade=grade,
-                                 method="isotonic regression of inspected crack depth on "
-                                        "predicted Miner damage",
+                                 method=CALIBRATION_METHOD,
                                  parameters=parameters, uncertainty=unc, cv_metrics=cv_metrics,
                                  inspections_hash=inputs_hash, retrain_run_id=run_id,
                                  serve=promote, reason=reason)

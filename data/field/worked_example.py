@@ -101,10 +101,12 @@ def main(argv=None) -> int:
             ["version", "status", "promoted_reason"]].to_dict("records")
     sur = report["parts"]["surrogate"]
     cal = report["parts"]["calibration"]
+    after = figures["scan_after"]
     print(f"worked example: ingest {figures['ingest_s']:.1f} s; scan "
           f"{figures['scan_before']['wall_time_s']:.1f} s; retrain "
-          f"{figures['retrain_wall_time_s']:.1f} s; scan with the state and calibration "
-          f"{figures['scan_after']['wall_time_s']:.1f} s")
+          f"{figures['retrain_wall_time_s']:.1f} s; scan from the damage state "
+          f"{after['wall_time_s']:.1f} s by {after['model']} (calibration: "
+          f"{after['calibration'] or 'none served'})")
     if cal["status"] == "done":
         c, b = cal["cv"]["calibrated"], cal["cv"]["uncalibrated"]
         print(f"  calibration {cal['version']}: {cal['decision']}; held-out class MAE "

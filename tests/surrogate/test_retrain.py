@@ -23,7 +23,7 @@ from surrogate import retrain as rt
 from surrogate import store as st
 from surrogate.doe import ID_COLUMN
 from tests.surrogate.analytic import analytic_tgamma
-from tests.surrogate.store_db import sqlite_url  # noqa: F401 - fixture
+from tests.surrogate.store_db import db_url, sqlite_url  # noqa: F401 - fixtures
 
 ROUTE_CSV = """chainage_m,radius_m,cant_mm,grade_pct,speed_limit_kmh
 0,0,0,0,70
@@ -237,10 +237,10 @@ def test_settings_are_checked():
 
 # -------------------------------------------------------------------- the surrogate part
 def test_retrain_promotes_a_candidate_better_on_the_new_points(world, tmp_path,
-                                                               sqlite_url):  # noqa: F811
+                                                               db_url):  # noqa: F811
     from surrogate.registry import model_hashes
 
-    with open_world_store(sqlite_url, world, tmp_path) as store:
+    with open_world_store(db_url, world, tmp_path) as store:
         served = st.served_model(store)
         before = model_hashes(served["path"])
         r = rt.retrain(store, settings=SETTINGS, work_dir=tmp_path / "work",
@@ -287,6 +287,29 @@ def test_retrain_promotes_a_candidate_better_on_the_new_points(world, tmp_path,
         assert again["parts"]["surrogate"]["status"] == "skipped"
         assert "nothing new" in again["parts"]["surrogate"]["reason"]
         assert st.served_model(store)["version"] == sur["candidate"]
+
+
+def test_labels_on_a_dask_cluster_and_a_candidate_from_scratch(world, tmp_path,
+                                                               sqlite_url):  # noqa: F811
+    distributed = pytest.importorskip("distributed")
+    settings = dataclasses.replace(SETTINGS, budget=16, init="scratch")
+    with open_world_store(sqlite_url, world, tmp_path) as store, distributed.LocalCluster(
+            n_workers=1, threads_per_worker=2, processes=False,
+            dashboard_address=None) as cluster:
+        r = rt.retrain(store, settings=settings, work_dir=tmp_path / "work",
+                       models_dir=tmp_path / "models", train_path=world["train"],
+                       physics=analytic_tgamma, scheduler=cluster.scheduler_address)
+        sur = r["parts"]["surrogate"]
+        assert sur["status"] == "done" and sur["n_labelled"] == sur["n_selected"] == 16
+        assert st.list_gate_decisions(store)["gate"].tolist() == ["surrogate"]
+        runs = st.list_retrain_runs(store)
+        assert runs["settings"].iloc[0]["scheduler"] == cluster.scheduler_address
+        with st.open_store(sqlite_url) as again:  # the candidate's sidecar says how it began
+            row = st.list_models(again).iloc[-1]
+            assert row["metrics"]["metrics"]["gate"]["candidate"]["new_points"]["n"] > 0
+        from surrogate.registry import read_sidecar
+
+        assert read_sidecar(row["path"])["retrain"]["init"] == "scratch"
 
 
 def _served_test_ids(world):
@@ -399,10 +422,10 @@ def _calibration_store(url, tmp_path, relation, *, seed=0):
     return store
 
 
-def test_calibration_learns_a_monotone_relation_and_is_kept(tmp_path, sqlite_url):  # noqa: F811
+def test_calibration_learns_a_monotone_relation_and_is_kept(tmp_path, db_url):  # noqa: F811
     # cracks 0.8 mm per unit of Miner damage after an incubation of 0.3, instead of 2 mm
     settings = rt.RetrainSettings(parts=("calibration",))
-    with _calibration_store(sqlite_url, tmp_path,
+    with _calibration_store(db_url, tmp_path,
                             lambda d, rng: 0.8 * max(d - 0.3, 0.0) + rng.normal(0, 0.05)) as s:
         r = rt.retrain(s, settings=settings, work_dir=tmp_path / "work")
         cal = r["parts"]["calibration"]
