@@ -138,3 +138,26 @@ def test_promotion_checks_the_served_model_did_not_change(tmp_path, sqlite_url):
         assert reg.loc[row["version"], "status"] == "served"
         assert reg.loc[first["version"], "status"] == "retired"
         assert reg.loc[row["version"], "promoted_reason"] == "better"
+
+
+def test_cli_registry_register_verify_and_refuse(tmp_path, capsys):
+    from surrogate.cli import main
+
+    model = _tiny_model(tmp_path, "m")
+    db = str(tmp_path / "s.db")
+    common = ["--db", db, "--models-dir", str(tmp_path / "reg")]
+    assert main(["models", "register", str(model), "--serve", "--reason", "by hand",
+                 *common]) == 0
+    assert "registered as served" in capsys.readouterr().out
+    assert main(["models", "verify", *common]) == 0
+    assert "matches the registry" in capsys.readouterr().out
+    assert main(["models", "list", *common]) == 0
+    assert "served" in capsys.readouterr().out
+    pt = next((tmp_path / "reg").glob("*.pt"))
+    blob = bytearray(pt.read_bytes())
+    blob[len(blob) // 2] ^= 0xFF                                   # one byte changed
+    pt.write_bytes(bytes(blob))
+    assert main(["models", "verify", *common]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(pt) in err[0] and "does not match the registry" in err[0]
+    assert main(["models", "register", *common]) == 2          # no PATH
