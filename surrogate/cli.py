@@ -176,6 +176,7 @@ def _cmd_retrain(args) -> int:
                                init=args.init, rail_grade=args.rail_grade, seed=args.seed,
                                friction_coefficient=args.friction,
                                held_out_tolerance=args.held_out_tolerance,
+                               regime_tolerance=args.regime_tolerance,
                                chunk_size=args.chunk_size, learning_rate=args.learning_rate)
     with open_store(args.db) as store:
         print(f"retrain: store {display_url(store.url)}")
@@ -399,6 +400,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--held-out-tolerance", type=float, default=0.02, metavar="FRACTION",
                    help="the candidate's held-out MAE may exceed the served one's by this "
                         "fraction (default 0.02)")
+    p.add_argument("--regime-tolerance", type=float, default=0.003, metavar="FRACTION",
+                   help="... and its held-out damage-regime agreement fall short of the served "
+                        "one's by this much (default 0.003)")
     p.add_argument("--rail-grade", default="premium", choices=["premium", "normal"],
                    help="rail grade of the regime agreement and the calibration")
     p.add_argument("--friction", type=float, default=None, metavar="MU",

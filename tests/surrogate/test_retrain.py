@@ -91,8 +91,8 @@ def world(tmp_path_factory):
     plan[ID_COLUMN] = np.arange(len(plan))
     generate(plan=plan, out_dir=root / "training", chunk_size=64, n_jobs=1,
              physics=analytic_tgamma)
-    train(root / "training", root / "served", n_members=3, max_epochs=40, patience=10,
-          hidden=(32, 32), baseline=False)
+    train(root / "training", root / "served", n_members=3, max_epochs=60, patience=20,
+          hidden=(32, 32), batch_size=16, baseline=False)
     return {"root": root, "route": route, "train": train_file, "log": log,
             "model": root / "served", "data": root / "training"}
 
@@ -507,3 +507,23 @@ def test_cli_retrain_bad_option_is_one_line(capsys, tmp_path):
                  str(tmp_path / "w")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "budget" in err[0]
+
+
+def test_fine_tuning_starts_from_the_given_weights_and_scalers():
+    from surrogate.doe import sobol_plan
+    from surrogate.model import TgammaEnsemble
+
+    plan = sobol_plan(96, seed=2)[list(COLUMNS)]
+    y = analytic_tgamma(plan)
+    base = TgammaEnsemble(n_members=2, hidden=(16,), max_epochs=30, random_state=1).fit(plan, y)
+    more = sobol_plan(32, seed=3)[list(COLUMNS)]
+    tuned = TgammaEnsemble(n_members=2, hidden=(16,), max_epochs=1, learning_rate=1e-12,
+                           random_state=5).fit(more, analytic_tgamma(more), init_from=base)
+    # one step at a negligible rate: the weights and scalers are the base model's
+    np.testing.assert_allclose(tuned.feature_scale_, base.feature_scale_)
+    np.testing.assert_allclose(tuned.predict(plan)[list(TGAMMA_COLUMNS)],
+                               base.predict(plan)[list(TGAMMA_COLUMNS)], atol=1e-3)
+    with pytest.raises(InputError, match="cannot start from a model") as err:
+        TgammaEnsemble(n_members=2, hidden=(8,), max_epochs=1).fit(more, analytic_tgamma(more),
+                                                                   init_from=base)
+    assert err.value.field == "init_from"

@@ -70,7 +70,8 @@ def test_sigkill_during_retrain_leaves_the_served_model_and_the_store(world, tmp
     hashes = model_hashes(row["path"])
     args = ["retrain", "--db", db, "--part", "surrogate", "--train", world["train"],
             "--budget", 30, "--chunk-size", 6, "--epochs", 12, "--learning-rate", 3e-3,
-            "--held-out-tolerance", 0.5, "--jobs", 1, "--work", work, "--models-dir", models,
+            "--held-out-tolerance", 0.5, "--regime-tolerance", 0.5, "--jobs", 1,
+            "--work", work, "--models-dir", models,
             "--quiet"]
     labelled = None
     for k, kill in enumerate(kills):
