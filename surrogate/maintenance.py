@@ -269,8 +269,11 @@ def scan_with_store(route_path, store: st.Store, *, train_path=None, model_path=
         The route CSV; its name in the store is the file's stem.
     store : Store
         The open store.
-    train_path, model_path : path, optional
-        Default the shipped train and model.
+    train_path : path, optional
+        Default the shipped train.
+    model_path : path, optional
+        Default the model the store's registry serves, verified by hash
+        (:func:`surrogate.store.load_served_model`; the shipped model on first use).
     settings : ScanSettings, optional
         ``as_of`` (default today) is the date of the state; without
         ``traffic_mgt_per_year`` the recorded traffic of the last year gives the dates
@@ -292,14 +295,20 @@ def scan_with_store(route_path, store: st.Store, *, train_path=None, model_path=
     -----
     One scan, then the state: :func:`surrogate.store.damage_state` with today's damage rates
     of the scanned train (its traffic; and MGT without a train), other trains' from their
-    newest stored scans, on the scan's segments; then :func:`apply_damage_state`.
+    newest stored scans, on the scan's segments; then :func:`apply_damage_state`; then the
+    store's served damage calibration of the rail grade, when there is one
+    (:func:`surrogate.scan.apply_calibration`; the saved scan names it).
     """
-    from surrogate.scan import scan_file
+    from surrogate.scan import DamageCalibration, apply_calibration, scan_file
 
     settings = ScanSettings() if settings is None else settings
     as_of = as_of_date(settings)
     if settings.as_of is None:
         settings = dataclasses.replace(settings, as_of=as_of)
+    served = None
+    if model_path is None:      # the registry's served model, verified by hash
+        _, served = st.load_served_model(store)
+        model_path = served["path"]
     first = scan_file(route_path, train_path=train_path, model_path=model_path,
                       settings=settings, on_progress=on_progress)
     route = st.route_name_for(route_path)
@@ -319,6 +328,10 @@ def scan_with_store(route_path, store: st.Store, *, train_path=None, model_path=
             traffic_source = "records"
     result = apply_damage_state(first, state, settings,
                                 source="store" if state is not None else "none")
+    rec = st.served_calibration(store, settings.rail_grade)
+    calibration = DamageCalibration.from_record(rec) if rec else None
+    if calibration is not None:
+        result = apply_calibration(result, calibration)
     summary = dict(result.summary)
     store_info = {"url": st.display_url(store.url), "route": route, "as_of": as_of.isoformat(),
                   "state_sources": dict((state.attrs.get("sources") or {})
@@ -327,7 +340,8 @@ def scan_with_store(route_path, store: st.Store, *, train_path=None, model_path=
                   "traffic_source": traffic_source, "scan_id": None}
     scan_id = None
     if save:
-        version, digest = _model_identity(store, model_path, summary)
+        version, digest = ((served["version"], served["file_hash"]) if served is not None
+                           else _model_identity(store, model_path, summary))
         train_file = (summary.get("train") or {}).get("file")
         from surrogate.generate import physics_version
 
@@ -337,7 +351,8 @@ def scan_with_store(route_path, store: st.Store, *, train_path=None, model_path=
             model_version=version, model_hash=digest,
             train_hash=st.file_sha256(train_file) if train_file else None,
             train_mass_kg=summary["train"]["mass_t"] * 1e3, settings=settings.describe(),
-            wall_time_s=(summary.get("timings_s") or {}).get("engine_total_s"))
+            wall_time_s=(summary.get("timings_s") or {}).get("engine_total_s"),
+            calibration_id=None if calibration is None else calibration.id)
         store_info["scan_id"] = scan_id
     summary["store"] = store_info
     result = ScanResult(segments=result.segments, grinding_plan=result.grinding_plan,

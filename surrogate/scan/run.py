@@ -12,6 +12,7 @@ import logging
 from pathlib import Path
 
 from physics.errors import InputError
+from surrogate.scan.calibration import apply_calibration
 from surrogate.scan.engine import scan_route
 from surrogate.scan.report import (
     _jsonable,
@@ -116,7 +117,7 @@ def scan_file(route_path, *, train_path=None, model_path=None, settings=None,
 
 
 def scan_to_dir(route_path, out_dir, *, train_path=None, model_path=None, settings=None,
-                initial_damage_path=None, on_progress=None) -> dict:
+                initial_damage_path=None, on_progress=None, calibration=None) -> dict:
     """Scan one route file and write the outputs to ``out_dir`` (atomically); return the summary.
 
     Parameters
@@ -131,11 +132,16 @@ def scan_to_dir(route_path, out_dir, *, train_path=None, model_path=None, settin
     initial_damage_path : path, optional
         CSV ``start_m, end_m, rail, damage`` (:func:`load_initial_damage`).
     on_progress : callable(done, total), optional
+    calibration : surrogate.scan.calibration.DamageCalibration, optional
+        A damage calibration to apply (:func:`surrogate.scan.calibration.apply_calibration`:
+        calibrated depth and class of the initial damage; the summary names it).
     """
     initial = None if initial_damage_path is None else load_initial_damage(initial_damage_path)
     with atomic_output_dir(out_dir) as tmp:
         result = scan_file(route_path, train_path=train_path, model_path=model_path,
                            settings=settings, initial_damage=initial, on_progress=on_progress)
+        if calibration is not None:
+            result = apply_calibration(result, calibration)
         summary = write_outputs(result, tmp)
     return summary
 

@@ -211,3 +211,37 @@ def test_cli_scan_db(sqlite_url, tmp_path, capsys):  # noqa: F811
     err = capsys.readouterr().err
     assert "--initial-damage" in err and "single route" in err
     assert not (tmp_path / "o2").exists() and not (tmp_path / "o3").exists()
+
+
+def test_scan_with_store_serves_the_registry_model_and_calibration(sqlite_url, tmp_path):  # noqa: F811
+    """``scan --db`` scans with the registry's served model (verified by hash) and applies the
+    served damage calibration of the rail grade; the saved scan names both."""
+    route, train = _files(tmp_path)
+    with st.open_store(sqlite_url) as s:
+        served = st.served_model_entry(s)
+        with s.begin() as conn:
+            cid = st.add_calibration(
+                conn, version="cal-test", rail_grade="premium", method="isotonic",
+                parameters={"knots": {"damage": [0.0, 1.0], "depth_mm": [0.0, 4.0]}},
+                uncertainty={"residual_by_class": {"class": ["none", "light", "medium",
+                                                             "heavy", "severe"],
+                                                   "q05_mm": [0.0, -0.2, -0.3, -0.5, -1.0],
+                                                   "q95_mm": [0.1, 0.2, 0.3, 0.5, 1.0]}},
+                cv_metrics={}, inspections_hash="x", serve=True)
+        run = mt.scan_with_store(route, s, train_path=train,
+                                 settings=ScanSettings(as_of="2025-01-01"))
+        summary, seg = run.result.summary, run.result.segments
+        assert summary["calibration"]["version"] == "cal-test"
+        # the state is zero (nothing recorded): calibrated depth 0, class none
+        assert (seg["calibrated_crack_depth_mm"] == 0).all()
+        assert (seg["calibrated_severity"].astype(str) == "none").all()
+        stored = st.list_scans(s, route="test_route").iloc[-1]
+        assert int(stored["calibration_id"]) == cid
+        assert stored["model_version"] == served["version"]
+        assert stored["model_hash"] == served["file_hash"]
+        # a served model file changed after registration is refused, naming the file
+        with open(f"{served['path']}.pt", "ab") as f:
+            f.write(b"\0")
+        with pytest.raises(InputError, match="hash|changed|match"):
+            mt.scan_with_store(route, s, train_path=train,
+                               settings=ScanSettings(as_of="2025-01-01"))
