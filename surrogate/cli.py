@@ -25,10 +25,14 @@ def progress_bar(desc: str, enabled: bool = True):
         return
     from tqdm import tqdm
 
-    bar = tqdm(desc=desc, total=1.0, unit="", bar_format="{l_bar}{bar}| {elapsed}<{remaining}",
-               file=sys.stderr, leave=False)
+    bar = None      # drawn at the first progress: an input error before it prints alone
 
     def update(done, total):
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(desc=desc, total=1.0, unit="",
+                       bar_format="{l_bar}{bar}| {elapsed}<{remaining}", file=sys.stderr,
+                       leave=False)
         total = float(total) if total else 1.0
         bar.total = total
         bar.n = min(float(done), total)
@@ -37,7 +41,8 @@ def progress_bar(desc: str, enabled: bool = True):
     try:
         yield update
     finally:
-        bar.close()
+        if bar is not None:
+            bar.close()
 
 
 def _cmd_simulate(args) -> int:
