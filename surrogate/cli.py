@@ -64,21 +64,41 @@ def _cmd_generate(args) -> int:
     with progress_bar("generate", not args.quiet) as cb:
         report = generate(plan=args.plan, out_dir=args.out, chunk_size=args.chunk_size,
                           n_jobs=args.jobs, scheduler=args.scheduler, n_conditions=args.n,
-                          seed=args.seed, on_progress=cb, replace=args.replace)
+                          seed=args.seed, on_progress=cb, replace=args.replace,
+                          vehicle=args.vehicle)
+    rate = report["conditions_per_s"]
     print(f"generate: {report['n_ok']} conditions ok, {report['n_failed']} failed, "
-          f"in {args.out}" + (" (replaced the set it held)" if report["replaced"] else ""))
+          f"vehicle {report['vehicle']}, in {args.out}"
+          + (" (replaced the set it held)" if report["replaced"] else "")
+          + (f"; {report['n_computed']} computed at {rate:.1f} conditions/s" if rate else ""))
     return 0
 
 
 def _cmd_train(args) -> int:
     from surrogate.train import train
 
+    hidden = _layer_widths(args.hidden)
     with progress_bar("train", not args.quiet) as cb:
         report = train(data=args.data, out=args.out, n_members=args.members, seed=args.seed,
-                       max_epochs=args.epochs, on_progress=cb, baseline=not args.no_baseline)
-    print(f"train: model written to {report['path']}; "
-          f"worst test R2 {report['worst_r2']:.4f}, worst MAE {report['worst_mae_n']:.2f} N")
+                       max_epochs=args.epochs, on_progress=cb, baseline=not args.no_baseline,
+                       hidden=hidden)
+    print(f"train: {report['vehicle']} model written to {report['path']} in "
+          f"{report['training_time_s']:.0f} s; worst test R2 {report['worst_r2']:.4f}, worst "
+          f"MAE {report['worst_mae_n']:.2f} N, premium regime agreement "
+          f"{100 * report['regime_agreement']:.1f} %")
     return 0
+
+
+def _layer_widths(text: str) -> tuple:
+    """``"128,128,128"`` -> (128, 128, 128); bad text is an InputError on ``--hidden``."""
+    try:
+        widths = tuple(int(w) for w in str(text).split(","))
+    except ValueError:
+        widths = ()
+    if not widths or any(w < 1 for w in widths):
+        raise InputError(f"must be comma-separated positive layer widths, got {text!r}",
+                         field="hidden")
+    return widths
 
 
 def _scan_settings(args):
@@ -183,6 +203,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan", default=None, help="plan CSV/Parquet (default: a new Sobol plan)")
     p.add_argument("--n", type=int, default=5000, help="conditions in a new plan")
     p.add_argument("--seed", type=int, default=0, help="seed of a new plan")
+    p.add_argument("--vehicle", default=None, metavar="NAME",
+                   help="vehicle of physics.tgamma (data/vehicles/NAME_multibody.toml, e.g. "
+                        "wagon_ore_92t; default the locomotive): its outputs, its design "
+                        "space for a new plan (data/doe/design_space.toml), notch 0 for a "
+                        "wagon")
     p.add_argument("--out", required=True, help="output folder of Parquet chunks")
     p.add_argument("--chunk-size", type=int, default=100, help="conditions per chunk")
     p.add_argument("--jobs", type=int, default=-1, help="local processes (-1 = all cores)")
@@ -195,11 +220,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_generate)
 
     p = sub.add_parser("train", help="train the surrogate ensemble on generated data")
-    p.add_argument("--data", required=True, help="folder of generated Parquet chunks")
+    p.add_argument("--data", required=True, help="folder of generated Parquet chunks (its "
+                                                 "vehicle, recorded by generate, is the "
+                                                 "model's)")
     p.add_argument("--out", required=True, help="model path (writes .pt and .json)")
     p.add_argument("--members", type=int, default=5, help="ensemble members")
     p.add_argument("--epochs", type=int, default=400, help="maximum epochs per member")
     p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--hidden", default="128,128,128", metavar="W,W,...",
+                   help="widths of the hidden layers (default 128,128,128)")
     p.add_argument("--no-baseline", action="store_true",
                    help="skip the scikit-learn baseline (faster; the sidecar then has none)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -11,12 +11,16 @@ with its error, in a ``failed_*.parquet`` file next to its chunk, and does not s
 Layout of ``out_dir``::
 
     plan.parquet            the whole plan (condition_id + operating-condition columns); its
-                            metadata: physics_version, chunk_size, plan_hash (the folder's set)
+                            metadata: physics_version, chunk_size, plan_hash (the folder's
+                            set), vehicle (absent in folders written before: the locomotive)
     chunk_00000.parquet     condition_id, conditions, tgamma_* [N] of the chunk's good rows
+                            (the vehicle's wheels: 12 for the locomotive, 8 for the wagon)
     failed_00000.parquet    condition_id, conditions, error (only when a row failed)
     manifest.json           plan size, chunk size, physics version, counts, timing
 
-Each chunk's Parquet metadata holds ``physics_version`` and ``plan_hash`` (of its plan rows).
+Each chunk's Parquet metadata holds ``physics_version``, ``plan_hash`` (of its plan rows) and
+``vehicle``. The vehicle (``vehicle=``, :func:`surrogate.doe.surrogate_vehicle`) selects the
+physics (``physics.tgamma(conditions, vehicle=...)``), its output columns and the default plan.
 
 Nothing stored is lost (see :mod:`surrogate.atomic`): a folder holds one training set (plan,
 chunk size, physics version); a run with another set is refused unless ``replace`` is given,
@@ -28,6 +32,7 @@ plan, naming the file and its own row.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
 import json
@@ -60,31 +65,59 @@ from surrogate.atomic import (
     temporary_path,
     write_bytes_atomic,
 )
-from surrogate.doe import ID_COLUMN, check_plan, read_plan, sobol_plan
+from surrogate.doe import (
+    ID_COLUMN,
+    LOCOMOTIVE,
+    check_plan,
+    read_plan,
+    sobol_plan,
+    surrogate_vehicle,
+)
 
 log = logging.getLogger(__name__)
 
 _ROOT = Path(__file__).resolve().parents[1]
 
 
-def _default_physics():
+def _default_physics(vehicle=None):
+    """``physics.tgamma`` (the locomotive), or it bound to ``vehicle`` (picklable)."""
     import physics
 
-    return physics.tgamma
+    spec = surrogate_vehicle(vehicle)
+    if spec.physics_vehicle is None:
+        return physics.tgamma
+    return functools.partial(physics.tgamma, vehicle=spec.physics_vehicle)
 
 
-def physics_version(physics=None) -> str:
+def _is_default_physics(physics) -> bool:
+    import physics as _physics
+
+    return physics is None or physics is _physics.tgamma or (
+        isinstance(physics, functools.partial) and physics.func is _physics.tgamma
+        and not physics.args and set(physics.keywords) <= {"vehicle"})
+
+
+def physics_version(physics=None, *, vehicle=None) -> str:
     """A readable string naming the reference physics a result was computed with.
 
     For the default physics (``physics.tgamma``): the declared version and the digest of the
     behavioural fingerprint (:mod:`physics.version`), e.g.
-    ``railtwin-physics-1.0.0+fp.0123456789abcdef``; a refactor or an edited docstring changes
-    neither. For another callable, its qualified name and a hash of its source.
+    ``railtwin-physics-1.0.0+fp.0123456789abcdef`` for the locomotive and
+    ``railtwin-physics-1.0.0+wagon_ore_92t+fp.0123456789abcdef`` for another ``vehicle``
+    (:func:`surrogate.doe.surrogate_vehicle`; its own fingerprint); a refactor or an edited
+    docstring changes neither. For another callable, its qualified name and a hash of its
+    source.
     """
-    if physics is None or physics is _default_physics():
+    if _is_default_physics(physics):
         from physics.version import PHYSICS_VERSION, physics_fingerprint
 
-        return f"railtwin-physics-{PHYSICS_VERSION}+fp.{physics_fingerprint()['digest']}"
+        if isinstance(physics, functools.partial):
+            vehicle = physics.keywords.get("vehicle", vehicle)
+        spec = surrogate_vehicle(vehicle)
+        digest = physics_fingerprint(spec.physics_vehicle)["digest"]
+        if spec.name == LOCOMOTIVE:
+            return f"railtwin-physics-{PHYSICS_VERSION}+fp.{digest}"
+        return f"railtwin-physics-{PHYSICS_VERSION}+{spec.name}+fp.{digest}"
     name = f"{getattr(physics, '__module__', '?')}.{getattr(physics, '__qualname__', '?')}"
     try:
         src = inspect.getsource(physics)
@@ -93,19 +126,21 @@ def physics_version(physics=None) -> str:
     return f"{name}+{hashlib.sha256(src.encode()).hexdigest()[:16]}"
 
 
-def physics_fingerprint_of(version) -> dict | None:
+def physics_fingerprint_of(version, *, vehicle=None) -> dict | None:
     """The fingerprint values behind a :func:`physics_version` string of the default physics.
 
-    The current physics' :func:`physics.version.physics_fingerprint` when ``version`` names it
-    (what a model trained on data of that version records next to the string); None for
-    another or a mixed version (the values of an older physics are not known here).
+    The current physics' :func:`physics.version.physics_fingerprint` of ``vehicle`` when
+    ``version`` names it (what a model trained on data of that version records next to the
+    string); None for another or a mixed version (the values of an older physics are not known
+    here).
     """
+    spec = surrogate_vehicle(vehicle)
     if not (isinstance(version, str) and version.startswith("railtwin-physics-")
-            and version == physics_version()):
+            and version == physics_version(vehicle=spec)):
         return None
     from physics.version import physics_fingerprint
 
-    return physics_fingerprint()
+    return physics_fingerprint(spec.physics_vehicle)
 
 
 def git_commit() -> str | None:
@@ -136,19 +171,23 @@ def frame_hash(frame: pd.DataFrame) -> str:
     return digest.hexdigest()
 
 
-def run_chunk(physics, chunk: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+def run_chunk(physics, chunk: pd.DataFrame, *,
+              columns=TGAMMA_COLUMNS) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Run ``physics`` over one chunk; return (good rows with outputs, failed rows with error).
 
     The whole chunk is tried at once (the physics is vectorised); if that raises, each row is
     run alone so that one bad condition costs only itself. A row whose outputs are not all
     finite is a failure too. An ImportError is not a condition's failure and propagates.
+    ``columns`` are the physics' output columns (the vehicle's ``tgamma_*``; default the
+    locomotive's 12).
     """
+    columns = tuple(columns)
     conditions = chunk[list(COLUMNS)].reset_index(drop=True)
     n = len(conditions)
-    result = np.full((n, len(TGAMMA_COLUMNS)), np.nan)
+    result = np.full((n, len(columns)), np.nan)
     error = np.full(n, "", dtype=object)
     try:
-        result[:] = _check_outputs(physics(conditions), n)
+        result[:] = _check_outputs(physics(conditions), n, columns)
     except ImportError:
         raise  # a broken installation, not a bad condition: stop the run
     except Exception as exc:  # noqa: BLE001 - fall back to one row at a time
@@ -156,28 +195,28 @@ def run_chunk(physics, chunk: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]
                  chunk[ID_COLUMN].iloc[0], exc)
         for i in range(n):
             try:
-                result[i] = _check_outputs(physics(conditions.iloc[[i]]), 1)[0]
+                result[i] = _check_outputs(physics(conditions.iloc[[i]]), 1, columns)[0]
             except Exception as row_exc:  # noqa: BLE001 - recorded, the run goes on
                 error[i] = f"{type(row_exc).__name__}: {row_exc}" or type(row_exc).__name__
     nonfinite = ~np.isfinite(result).all(axis=1) & (error == "")
     for i in np.flatnonzero(nonfinite):
-        bad = [c for c, v in zip(TGAMMA_COLUMNS, result[i], strict=True) if not np.isfinite(v)]
+        bad = [c for c, v in zip(columns, result[i], strict=True) if not np.isfinite(v)]
         error[i] = f"non-finite output in {bad}"
     ok = error == ""
     good = pd.concat([chunk.reset_index(drop=True)[[ID_COLUMN, *COLUMNS]].loc[ok]
                       .reset_index(drop=True),
-                      pd.DataFrame(result[ok], columns=list(TGAMMA_COLUMNS))], axis=1)
+                      pd.DataFrame(result[ok], columns=list(columns))], axis=1)
     failed = chunk.reset_index(drop=True)[[ID_COLUMN, *COLUMNS]].loc[~ok].reset_index(drop=True)
     failed["error"] = error[~ok].astype(str)
     return good, failed
 
 
-def _check_outputs(out, n: int) -> np.ndarray:
-    missing = [c for c in TGAMMA_COLUMNS if c not in getattr(out, "columns", ())]
+def _check_outputs(out, n: int, columns=TGAMMA_COLUMNS) -> np.ndarray:
+    missing = [c for c in columns if c not in getattr(out, "columns", ())]
     if missing:
         raise ValueError(f"physics returned no column(s) {missing}")
-    values = out[list(TGAMMA_COLUMNS)].to_numpy(dtype=float)
-    if values.shape != (n, len(TGAMMA_COLUMNS)):
+    values = out[list(columns)].to_numpy(dtype=float)
+    if values.shape != (n, len(columns)):
         raise ValueError(f"physics returned {values.shape[0]} rows for {n} conditions")
     return values
 
@@ -213,12 +252,12 @@ def _chunk_path(out_dir: Path, k: int, kind: str = "chunk") -> Path:
     return out_dir / f"{kind}_{k:05d}.parquet"
 
 
-def _resolve_plan(plan, n_conditions, seed) -> pd.DataFrame:
+def _resolve_plan(plan, n_conditions, seed, vehicle=None) -> pd.DataFrame:
     if plan is None:
-        return sobol_plan(n_conditions, seed=seed)
+        return sobol_plan(n_conditions, seed=seed, vehicle=vehicle)
     if isinstance(plan, pd.DataFrame):
-        return check_plan(plan, source="plan")
-    return read_plan(plan)
+        return check_plan(plan, source="plan", vehicle=vehicle)
+    return read_plan(plan, vehicle=vehicle)
 
 
 # -- the folder's training set ---------------------------------------------------------------
@@ -262,8 +301,9 @@ def read_stored_plan(folder) -> tuple[pd.DataFrame, dict]:
     -------
     (pandas.DataFrame, dict)
         The plan (``condition_id`` and the condition columns) and ``plan_hash``,
-        ``chunk_size``, ``physics_version`` (from ``plan.parquet``'s metadata; the chunk size
-        of folders written before it was recorded there comes from ``manifest.json``).
+        ``chunk_size``, ``physics_version``, ``vehicle`` (from ``plan.parquet``'s metadata;
+        the chunk size of folders written before it was recorded there comes from
+        ``manifest.json``; a folder without a vehicle is the locomotive's).
 
     Raises
     ------
@@ -296,7 +336,8 @@ def read_stored_plan(folder) -> tuple[pd.DataFrame, dict]:
         raise InputError(f"records no chunk size (nor does {MANIFEST_FILE})", file=path,
                          field="chunk_size")
     return plan, {"plan_hash": frame_hash(plan), "chunk_size": chunk_size,
-                  "physics_version": meta.get("physics_version")}
+                  "physics_version": meta.get("physics_version"),
+                  "vehicle": meta.get("vehicle") or LOCOMOTIVE}
 
 
 def _check_own_files(folder: Path) -> list[str]:
@@ -327,19 +368,22 @@ def _difference(folder: Path, wanted: dict) -> str | None:
     if stored["physics_version"] != wanted["physics_version"]:
         diffs.append(f"physics version {stored['physics_version']} here, "
                      f"{wanted['physics_version']} now")
+    if stored["vehicle"] != wanted["vehicle"]:
+        diffs.append(f"vehicle {stored['vehicle']} here, {wanted['vehicle']} now")
     return "; ".join(diffs) or None
 
 
-def _finished(folder: Path, k: int, plan_hash: str, version: str) -> bool:
-    """Chunk ``k`` of ``folder`` is complete for these plan rows and this physics."""
-    meta = _chunk_metadata(_chunk_path(folder, k))
-    if meta.get("plan_hash") != plan_hash or meta.get("physics_version") != version:
+def _finished(folder: Path, k: int, plan_hash: str, version: str,
+              vehicle: str = LOCOMOTIVE) -> bool:
+    """Chunk ``k`` of ``folder`` is complete for these plan rows, this physics and vehicle."""
+    def same(meta):
+        return (meta.get("plan_hash") == plan_hash and meta.get("physics_version") == version
+                and (meta.get("vehicle") or LOCOMOTIVE) == vehicle)
+
+    if not same(_chunk_metadata(_chunk_path(folder, k))):
         return False
     failed = _chunk_path(folder, k, "failed")
-    if failed.exists():
-        fmeta = _chunk_metadata(failed)
-        return fmeta.get("plan_hash") == plan_hash and fmeta.get("physics_version") == version
-    return True
+    return same(_chunk_metadata(failed)) if failed.exists() else True
 
 
 def _link_or_copy(src: Path, dst: Path) -> None:
@@ -358,7 +402,7 @@ def _link_or_copy(src: Path, dst: Path) -> None:
 
 def generate(plan=None, out_dir="data/training", chunk_size: int = 100, n_jobs: int = -1,
              scheduler=None, n_conditions: int = 5000, seed: int = 0, on_progress=None,
-             physics=None, replace: bool = False) -> dict:
+             physics=None, replace: bool = False, *, vehicle=None) -> dict:
     """Run the reference physics over a plan, chunk by chunk, into Parquet files.
 
     Parameters
@@ -383,13 +427,17 @@ def generate(plan=None, out_dir="data/training", chunk_size: int = 100, n_jobs: 
     on_progress : callable, optional
         Called as ``on_progress(done, total)`` in conditions, skipped chunks counted as done.
     physics : callable, optional
-        ``f(conditions) -> DataFrame`` with the ``tgamma_*`` columns (default
-        :func:`physics.tgamma`); must be picklable to run in other processes.
+        ``f(conditions) -> DataFrame`` with the vehicle's ``tgamma_*`` columns (default
+        :func:`physics.tgamma` of ``vehicle``); must be picklable to run in other processes.
     replace : bool
         Allow replacing a folder that holds another training set (another plan, chunk size or
         physics version). The new set is built in :func:`staging_path` (reusing the old
         set's finished chunks that still apply) and swapped in when complete; until then the
         old set is untouched. A replacement that is interrupted resumes when rerun.
+    vehicle : None, str or SurrogateVehicle
+        The vehicle (:func:`surrogate.doe.surrogate_vehicle`; default the locomotive): the
+        physics' ``vehicle``, its output columns, the design space of a new plan, and its
+        notch rule (a wagon: notch 0). Recorded in the folder (``vehicle`` metadata).
 
     Returns
     -------
@@ -397,7 +445,7 @@ def generate(plan=None, out_dir="data/training", chunk_size: int = 100, n_jobs: 
         ``n_ok``, ``n_failed`` (whole plan, including skipped chunks), ``n_chunks``,
         ``n_chunks_skipped`` (finished before, or reused from the replaced set),
         ``n_computed`` (conditions run now), ``wall_time_s``, ``conditions_per_s`` (of the
-        conditions run now), ``physics_version``, ``out_dir``, ``replaced``.
+        conditions run now), ``physics_version``, ``vehicle``, ``out_dir``, ``replaced``.
 
     Raises
     ------
@@ -411,16 +459,20 @@ def generate(plan=None, out_dir="data/training", chunk_size: int = 100, n_jobs: 
     if int(n_jobs) != n_jobs or n_jobs == 0:
         raise InputError(f"must be a non-zero integer, got {n_jobs!r}", field="n_jobs")
     chunk_size = int(chunk_size)
-    table = _resolve_plan(plan, n_conditions, seed)
+    if isinstance(physics, functools.partial) and _is_default_physics(physics):
+        vehicle = physics.keywords.get("vehicle", vehicle)
+    spec = surrogate_vehicle(vehicle)
+    table = _resolve_plan(plan, n_conditions, seed, spec)
     out_dir = Path(out_dir)
     if not out_dir.absolute().name:
         raise InputError("cannot be an output folder (no name)", file=out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("is a file, not a folder", file=out_dir)
-    physics_fn = _default_physics() if physics is None else physics
-    version = physics_version(physics)
+    physics_fn = _default_physics(spec) if physics is None else physics
+    version = physics_version(physics, vehicle=spec)
     wanted = {"plan_hash": frame_hash(table), "chunk_size": chunk_size,
-              "physics_version": version}
+              "physics_version": version, "vehicle": spec.name,
+              "columns": spec.tgamma_columns}
     make_folder(out_dir.absolute().parent)
     with locked(out_dir, what="training-data folder"):
         recover_swap(out_dir)
@@ -454,23 +506,26 @@ def _generate_into(folder: Path, table: pd.DataFrame, wanted: dict, physics_fn, 
     """Compute every unfinished chunk of ``table`` into ``folder`` (locked by the caller);
     ``final`` is where the folder ends up (itself, or the folder it replaces)."""
     version, chunk_size = wanted["physics_version"], wanted["chunk_size"]
+    columns = wanted["columns"]
     remove_stale_temporaries(folder)
     if not (folder / PLAN_FILE).exists():
         _write_parquet(table, folder / PLAN_FILE,
                        {"physics_version": version, "chunk_size": chunk_size,
-                        "plan_hash": wanted["plan_hash"], "n_conditions": len(table)})
+                        "plan_hash": wanted["plan_hash"], "n_conditions": len(table),
+                        "vehicle": wanted["vehicle"]})
     n_total = len(table)
     chunks = [table.iloc[s:s + chunk_size] for s in range(0, n_total, chunk_size)]
     hashes = [frame_hash(c) for c in chunks]
     todo, skipped_done = [], 0
+    veh = wanted["vehicle"]
     for k, chunk in enumerate(chunks):
-        if not _finished(folder, k, hashes[k], version) and reuse is not None \
-                and _finished(reuse, k, hashes[k], version):
+        if not _finished(folder, k, hashes[k], version, veh) and reuse is not None \
+                and _finished(reuse, k, hashes[k], version, veh):
             failed = _chunk_path(reuse, k, "failed")
             if failed.exists():
                 _link_or_copy(failed, _chunk_path(folder, k, "failed"))
             _link_or_copy(_chunk_path(reuse, k), _chunk_path(folder, k))
-        if _finished(folder, k, hashes[k], version):
+        if _finished(folder, k, hashes[k], version, veh):
             skipped_done += len(chunk)
         else:
             todo.append(k)
@@ -485,8 +540,9 @@ def _generate_into(folder: Path, table: pd.DataFrame, wanted: dict, physics_fn, 
 
     start = time.perf_counter()
     n_computed = 0
-    for k, good, failed in _run_all(physics_fn, chunks, todo, n_jobs, scheduler):
-        meta = {"physics_version": version, "plan_hash": hashes[k]}
+    for k, good, failed in _run_all(physics_fn, chunks, todo, n_jobs, scheduler, columns):
+        meta = {"physics_version": version, "plan_hash": hashes[k],
+                "vehicle": wanted["vehicle"]}
         fail_path = _chunk_path(folder, k, "failed")
         if len(failed):
             for _, row in failed.iterrows():
@@ -508,7 +564,8 @@ def _generate_into(folder: Path, table: pd.DataFrame, wanted: dict, physics_fn, 
               "n_chunks_skipped": n_skipped, "n_computed": n_computed,
               "wall_time_s": wall,
               "conditions_per_s": (n_computed / wall) if n_computed and wall > 0 else None,
-              "physics_version": version, "git_commit": git_commit(),
+              "physics_version": version, "vehicle": wanted["vehicle"],
+              "git_commit": git_commit(),
               "plan_size": n_total, "chunk_size": chunk_size, "plan_hash": wanted["plan_hash"]}
     write_bytes_atomic(folder / MANIFEST_FILE,
                        (json.dumps({**report, "out_dir": str(final)}, indent=2) + "\n")
@@ -542,19 +599,19 @@ def _exit_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="railtwin-parent-watch", daemon=True).start()
 
 
-def _run_all(physics, chunks, todo, n_jobs, scheduler):
+def _run_all(physics, chunks, todo, n_jobs, scheduler, columns=TGAMMA_COLUMNS):
     """Yield ``(k, good, failed)`` for each chunk index in ``todo`` as it finishes."""
     if not todo:
         return
     from joblib import Parallel, delayed, parallel_config
 
     def tasks():
-        return (delayed(_indexed)(k, physics, chunks[k]) for k in todo)
+        return (delayed(_indexed)(k, physics, chunks[k], columns) for k in todo)
 
     if scheduler is None:
         if n_jobs == 1:
             for k in todo:
-                yield _indexed(k, physics, chunks[k])
+                yield _indexed(k, physics, chunks[k], columns)
             return
         yield from Parallel(n_jobs=n_jobs, return_as="generator_unordered",
                             initializer=_exit_with_parent, initargs=(os.getpid(),))(tasks())
@@ -571,17 +628,19 @@ def _run_all(physics, chunks, todo, n_jobs, scheduler):
             client.close()
 
 
-def _indexed(k, physics, chunk):
-    good, failed = run_chunk(physics, chunk)
+def _indexed(k, physics, chunk, columns=TGAMMA_COLUMNS):
+    good, failed = run_chunk(physics, chunk, columns=columns)
     return k, good, failed
 
 
 # -- reading a generated folder --------------------------------------------------------------
 
-def read_chunk(path) -> tuple[pd.DataFrame, dict]:
+def read_chunk(path, *, columns=None) -> tuple[pd.DataFrame, dict]:
     """One chunk file, checked against the chunk schema; returns (rows, Parquet metadata).
 
-    Rows in messages are the chunk's own (1-based positions in the file).
+    Rows in messages are the chunk's own (1-based positions in the file). ``columns``: the
+    Tγ columns it must hold (default those of the vehicle its metadata names; none named:
+    the locomotive's).
 
     Raises
     ------
@@ -593,16 +652,19 @@ def read_chunk(path) -> tuple[pd.DataFrame, dict]:
     path = Path(path)
     table = _read_parquet_table(path, "chunk")
     meta = _decoded(table)
+    if columns is None:
+        columns = surrogate_vehicle(meta.get("vehicle")).tgamma_columns
+    columns = tuple(columns)
     frame = table.to_pandas()
-    _check_columns(frame, (ID_COLUMN, *COLUMNS, *TGAMMA_COLUMNS), path)
+    _check_columns(frame, (ID_COLUMN, *COLUMNS, *columns), path)
     validate_conditions(frame[list(COLUMNS)], source=str(path))
     _check_ids(frame, path)
-    values = frame[list(TGAMMA_COLUMNS)].to_numpy(dtype=float)
+    values = frame[list(columns)].to_numpy(dtype=float)
     bad = ~np.isfinite(values)
     if bad.any():
         i, j = np.argwhere(bad)[0]
         raise InputError(f"must be a finite Tγ [N], got {values[i, j]!r}", file=path,
-                         row=int(i) + 1, field=TGAMMA_COLUMNS[j])
+                         row=int(i) + 1, field=columns[j])
     return frame, meta
 
 
@@ -666,7 +728,9 @@ def load_training_data(folder) -> pd.DataFrame:
     """All good rows of a generated folder, sorted by ``condition_id``, after checking it.
 
     ``attrs["physics_versions"]`` holds the folder's physics version (one: a folder mixing two
-    is refused) and ``attrs["n_failed"]`` the number of recorded failures.
+    is refused), ``attrs["vehicle"]`` its vehicle's name (a folder written before vehicles
+    were recorded: the locomotive), ``attrs["tgamma_columns"]`` the vehicle's Tγ columns and
+    ``attrs["n_failed"]`` the number of recorded failures.
 
     Every chunk is read with :func:`read_chunk` and checked against the folder's plan
     (:func:`read_stored_plan`): its metadata must name the plan rows it was computed for
@@ -692,6 +756,7 @@ def load_training_data(folder) -> pd.DataFrame:
             raise InputError("no chunk_*.parquet files (run `railtwin generate` first)",
                              file=folder)
         plan, stored = read_stored_plan(folder)
+        stored["columns"] = surrogate_vehicle(stored["vehicle"]).tgamma_columns
         n_chunks = -(-len(plan) // stored["chunk_size"])
         expected = {_chunk_path(folder, k, kind).name for k in range(n_chunks)
                     for kind in ("chunk", "failed")}
@@ -704,6 +769,8 @@ def load_training_data(folder) -> pd.DataFrame:
     data = pd.concat([good for good, _ in checked], ignore_index=True)
     data = data.sort_values(ID_COLUMN).reset_index(drop=True)
     data.attrs["physics_versions"] = [stored["physics_version"]]
+    data.attrs["vehicle"] = stored["vehicle"]
+    data.attrs["tgamma_columns"] = list(stored["columns"])
     data.attrs["n_failed"] = sum(n for _, n in checked)
     return data
 
@@ -720,7 +787,7 @@ def _checked_chunk(folder: Path, plan: pd.DataFrame, stored: dict,
         raise InputError(f"is incomplete: {len(missing)} of {n_chunks} chunks missing "
                          f"(first: {missing[0]}); rerun `railtwin generate` with its plan to "
                          "finish it", file=folder)
-    frame, meta = read_chunk(path)
+    frame, meta = read_chunk(path, columns=stored["columns"])
     rows = plan.iloc[k * size:(k + 1) * size]
     if meta.get("plan_hash") != frame_hash(rows):
         raise InputError(f"was computed for other conditions than rows {k * size + 1} to "
@@ -730,6 +797,10 @@ def _checked_chunk(folder: Path, plan: pd.DataFrame, stored: dict,
         raise InputError(f"was computed with physics {meta.get('physics_version')!r}, the "
                          f"folder's plan with {version!r}: the folder mixes two runs; rerun "
                          "`railtwin generate` on it", file=path)
+    if (meta.get("vehicle") or LOCOMOTIVE) != stored["vehicle"]:
+        raise InputError(f"was computed for vehicle {meta.get('vehicle') or LOCOMOTIVE!r}, the "
+                         f"folder's plan for {stored['vehicle']!r}: the folder mixes two runs; "
+                         "rerun `railtwin generate` on it", file=path)
     failed_path = _chunk_path(folder, k, "failed")
     failed = read_failed(failed_path)[0] if failed_path.exists() else None
     expected = rows.set_index(ID_COLUMN)

@@ -3,13 +3,18 @@ r"""The surrogate of the reference physics: a deep ensemble of torch networks, T
 :class:`TgammaEnsemble` is an estimator in scikit-learn's manner (hyperparameters in
 ``__init__``, ``fit`` returns ``self``, fitted attributes end in ``_``, ``predict`` validates
 and ``_predict`` computes). Its input is an operating-condition table
-(:mod:`physics.conditions`); ``predict`` returns the 12 ``tgamma_*`` columns [N] (the ensemble
-mean), the 12 ``tgamma_*_std`` columns [N] (the spread of the members) and ``out_of_domain``
-(with ``out_of_domain_feature``, the first feature outside the training domain's bounds).
+(:mod:`physics.conditions`); ``predict`` returns the vehicle's ``tgamma_*`` columns [N] (the
+ensemble mean; 12 for the locomotive, 8 for the wagon), the ``tgamma_*_std`` columns [N] (the
+spread of the members) and ``out_of_domain`` (with ``out_of_domain_feature``, the first
+feature outside the training domain's bounds).
 
-Inputs of the network: the condition and derived, physically meaningful features (see
-:func:`derived_features`): cant deficiency, tractive effort per axle, the adhesion it uses and
-the coupler force's excess over the lead-locomotive steady balance.
+The vehicle (``fit(..., vehicle=)``, :func:`surrogate.doe.surrogate_vehicle`, recorded in the
+sidecar with its wheel names; a sidecar without one is the locomotive's) selects the outputs
+and the features (:data:`FEATURE_SETS`). Inputs of the locomotive's network: the condition and
+derived, physically meaningful features (see :func:`derived_features`): cant deficiency,
+tractive effort per axle, the adhesion it uses and the coupler force's excess over the
+lead-locomotive steady balance. A wagon has no traction (notch 0): its inputs are speed,
+curvature, cant, friction, coupler force and cant deficiency.
 The members are trained side by side as one batched network (weights stacked along a member
 axis, ``torch.bmm``). At inference the scalers are folded into the first and last layers, the
 first layer of all members is one GEMM, and the deeper layers are plain GEMMs per member
@@ -44,15 +49,22 @@ import numpy as np
 import pandas as pd
 import torch
 
-from physics.conditions import COLUMNS, TGAMMA_COLUMNS, validate_conditions
+from physics.conditions import COLUMNS, TGAMMA_COLUMNS
 from physics.errors import InputError
-from physics.params import DATA_DIR, from_dict, load_toml
+from physics.params import DATA_DIR, IGNORED_KEYS, from_dict, load_toml
 from surrogate.atomic import (
     locked,
     make_folder,
     remove_stale_temporaries,
     replace_durably,
     write_bytes_atomic,
+)
+from surrogate.doe import (
+    LOCOMOTIVE,
+    VEHICLE_KINDS,
+    SurrogateVehicle,
+    surrogate_vehicle,
+    vehicle_name,
 )
 
 log = logging.getLogger(__name__)
@@ -64,7 +76,7 @@ FEATURE_CONSTANTS_FILE = DATA_DIR / "doe" / "surrogate_features.toml"
 FORMAT = "railtwin-surrogate/1"
 STD_COLUMNS = tuple(f"{c}_std" for c in TGAMMA_COLUMNS)
 
-#: Input features of the network: name -> (unit, meaning).
+#: Input features of the locomotive's network: name -> (unit, meaning).
 FEATURES = {
     "speed_m_s": ("m/s", "vehicle speed"),
     "notch": ("-", "driver's notch, -8..8"),
@@ -87,6 +99,18 @@ FEATURES = {
 DOMAIN_FEATURES = ("speed_m_s", "notch", "curvature_1_m", "cant_m", "friction_coefficient",
                    "coupler_force_n", "cant_deficiency_m", "adhesion_utilisation",
                    "coupler_force_excess_n")
+#: Input features of a wagon's network (no traction: no notch, no effort features; the
+#: coupler force is the wagon's own FLong, its steady balance of 1 to 4 kN is negligible
+#: beside its +-300 kN range, so no excess feature).
+WAGON_FEATURES = {
+    "speed_m_s": FEATURES["speed_m_s"],
+    "curvature_1_m": FEATURES["curvature_1_m"],
+    "cant_m": FEATURES["cant_m"],
+    "friction_coefficient": FEATURES["friction_coefficient"],
+    "coupler_force_n": FEATURES["coupler_force_n"],
+    "cant_deficiency_m": FEATURES["cant_deficiency_m"],
+}
+WAGON_DOMAIN_FEATURES = tuple(WAGON_FEATURES)
 #: Bounds are the training data's range widened by this fraction of it on each side.
 BOUNDS_MARGIN = 0.01
 
@@ -130,7 +154,7 @@ def torch_threads() -> int:
 
 @dataclasses.dataclass(frozen=True)
 class FeatureConstants:
-    """Constants of the derived features (``data/doe/surrogate_features.toml``)."""
+    """Constants of the locomotive's derived features (``data/doe/surrogate_features.toml``)."""
 
     rail_spacing_m: float
     gravity_m_s2: float
@@ -138,10 +162,68 @@ class FeatureConstants:
     n_axles: int
 
 
-def load_feature_constants(path=None) -> FeatureConstants:
-    """Read :class:`FeatureConstants` (default ``data/doe/surrogate_features.toml``)."""
+@dataclasses.dataclass(frozen=True)
+class WagonFeatureConstants:
+    """Constants of a wagon's derived features (the cant deficiency's; same file)."""
+
+    rail_spacing_m: float
+    gravity_m_s2: float
+
+
+@dataclasses.dataclass(frozen=True)
+class FeatureSet:
+    """The inputs of a kind of vehicle's network.
+
+    Attributes
+    ----------
+    kind : str
+        ``"locomotive"`` or ``"wagon"`` (:data:`surrogate.doe.VEHICLE_KINDS`).
+    features : dict
+        Feature name -> (unit, meaning), in the order of the network's inputs.
+    domain : tuple of str
+        Features whose training range defines the domain.
+    constants : type
+        The dataclass of the derived features' constants.
+    """
+
+    kind: str
+    features: dict
+    domain: tuple
+    constants: type
+
+    @property
+    def names(self) -> list:
+        return list(self.features)
+
+
+#: Feature sets by vehicle kind.
+FEATURE_SETS = {
+    "locomotive": FeatureSet("locomotive", FEATURES, DOMAIN_FEATURES, FeatureConstants),
+    "wagon": FeatureSet("wagon", WAGON_FEATURES, WAGON_DOMAIN_FEATURES, WagonFeatureConstants),
+}
+
+
+def feature_set(kind: str = "locomotive") -> FeatureSet:
+    """The :class:`FeatureSet` of a vehicle kind."""
+    try:
+        return FEATURE_SETS[kind]
+    except KeyError:
+        raise InputError(f"must be one of {list(FEATURE_SETS)}, got {kind!r}",
+                         field="vehicle.kind") from None
+
+
+def load_feature_constants(path=None, *, kind: str = "locomotive"):
+    """Read the derived-feature constants of a vehicle kind (default
+    ``data/doe/surrogate_features.toml``): :class:`FeatureConstants` for the locomotive,
+    :class:`WagonFeatureConstants` (the rail spacing and gravity of the same file) for a
+    wagon."""
     path = FEATURE_CONSTANTS_FILE if path is None else Path(path)
-    return from_dict(FeatureConstants, load_toml(path), source=path)
+    cls = feature_set(kind).constants
+    data = load_toml(path)
+    if cls is not FeatureConstants:
+        names = {f.name for f in dataclasses.fields(cls)} | set(IGNORED_KEYS)
+        data = {k: v for k, v in data.items() if k in names}
+    return from_dict(cls, data, source=path)
 
 
 def cant_deficiency_m(speed_m_s, curvature_1_m, cant_m, *, rail_spacing_m=1.503,
@@ -174,21 +256,25 @@ def cant_deficiency_m(speed_m_s, curvature_1_m, cant_m, *, rail_spacing_m=1.503,
             / gravity_m_s2 - np.asarray(cant_m, dtype=float))
 
 
-def derived_features(conditions: pd.DataFrame, constants: FeatureConstants, *,
-                     mirror: bool) -> np.ndarray:
-    r"""The network's input features (:data:`FEATURES`, in order) [SI], shape (N, 11).
+def derived_features(conditions: pd.DataFrame, constants, *, mirror: bool) -> np.ndarray:
+    r"""The network's input features [SI]: (N, 11) for the locomotive (:data:`FEATURES`, in
+    order), (N, 6) for a wagon (:data:`WAGON_FEATURES`).
 
     Parameters
     ----------
     conditions : pandas.DataFrame
         Validated operating conditions (:func:`physics.conditions.validate_conditions`).
-    constants : FeatureConstants
-        Rail spacing, gravity, locomotive mass and axle count.
+    constants : FeatureConstants or WagonFeatureConstants
+        Rail spacing, gravity, locomotive mass and axle count (the locomotive's features), or
+        rail spacing and gravity (a wagon's): the type selects the feature set.
     mirror : bool
         Use |curvature| (left-hand curves mirrored onto right-hand ones).
 
     Notes
     -----
+    A wagon's features: V, kappa (|kappa| mirrored), h, mu, FLong and the cant deficiency D
+    (:func:`cant_deficiency_m`), which sets the unbalanced lateral force of curving. The
+    locomotive's:
     Tractive effort per axle T = F(v, n) / n_axles, the effort the notch demands
     (:func:`physics.traction.locomotive_effort_n`, which the multibody model's axle torques
     follow); adhesion utilisation T / (mu m g / n_axles) (above about 1 the creep control
@@ -202,6 +288,8 @@ def derived_features(conditions: pd.DataFrame, constants: FeatureConstants, *,
     ----------
     Ahmad et al., 2023, VSD, doi:10.1080/00423114.2023.2237620, Eq. 3 and section 4.
     """
+    if isinstance(constants, WagonFeatureConstants):
+        return _wagon_features(conditions, constants, mirror=mirror)
     from physics.traction import (
         adhesion_limited_effort_n,
         locomotive_effort_n,
@@ -223,15 +311,33 @@ def derived_features(conditions: pd.DataFrame, constants: FeatureConstants, *,
                                  gravity_m_s2=constants.gravity_m_s2),
                te_axle, te_axle / (mu * axle_load),
                adhesion_limited_effort_n(te_axle, axle_load, mu), excess)
-    x = np.empty((len(v), len(columns)))
+    return _stack(columns, len(v))
+
+
+def _wagon_features(conditions, constants, *, mirror):
+    """:data:`WAGON_FEATURES` of validated conditions, shape (N, 6)."""
+    v = conditions["speed_m_s"].to_numpy(dtype=float)
+    k = conditions["curvature_1_m"].to_numpy(dtype=float)
+    h = conditions["cant_m"].to_numpy(dtype=float)
+    columns = (v, np.abs(k) if mirror else k, h,
+               conditions["friction_coefficient"].to_numpy(dtype=float),
+               conditions["coupler_force_n"].to_numpy(dtype=float),
+               cant_deficiency_m(v, k, h, rail_spacing_m=constants.rail_spacing_m,
+                                 gravity_m_s2=constants.gravity_m_s2))
+    return _stack(columns, len(v))
+
+
+def _stack(columns, n) -> np.ndarray:
+    x = np.empty((n, len(columns)))
     for j, col in enumerate(columns):
         x[:, j] = col
     return x
 
 
-def mirror_swap_index() -> np.ndarray:
-    """Column permutation of TGAMMA_COLUMNS swapping each wheel's l and r."""
-    names = list(TGAMMA_COLUMNS)
+def mirror_swap_index(columns=TGAMMA_COLUMNS) -> np.ndarray:
+    """Column permutation of per-wheel ``columns`` (default the locomotive's TGAMMA_COLUMNS)
+    swapping each wheel's l and r."""
+    names = list(columns)
     return np.array([names.index(c[:-1] + ("r" if c.endswith("l") else "l")) for c in names])
 
 
@@ -325,7 +431,8 @@ class TgammaEnsemble:
                              field="hidden")
 
     # -- fitting ---------------------------------------------------------------------------
-    def fit(self, conditions, tgamma, *, validation=None, constants=None, on_progress=None):
+    def fit(self, conditions, tgamma, *, validation=None, constants=None, on_progress=None,
+            vehicle=None):
         """Train the ensemble.
 
         Parameters
@@ -333,13 +440,17 @@ class TgammaEnsemble:
         conditions : pandas.DataFrame
             Training operating conditions.
         tgamma : pandas.DataFrame
-            The physics' ``tgamma_*`` columns [N] for them.
+            The physics' ``tgamma_*`` columns [N] for them (the vehicle's wheels).
         validation : tuple (conditions, tgamma), optional
             Held-out data for early stopping (default: none, all ``max_epochs`` run).
-        constants : FeatureConstants, optional
-            Derived-feature constants (default :func:`load_feature_constants`).
+        constants : FeatureConstants or WagonFeatureConstants, optional
+            Derived-feature constants (default :func:`load_feature_constants` of the
+            vehicle's kind).
         on_progress : callable, optional
             ``on_progress(epoch, max_epochs)`` after each epoch.
+        vehicle : None, str or SurrogateVehicle
+            The vehicle the physics ran (:func:`surrogate.doe.surrogate_vehicle`; default the
+            locomotive): its wheels are the outputs, its kind selects the features.
 
         Returns
         -------
@@ -347,8 +458,14 @@ class TgammaEnsemble:
         """
         self._check_params()
         torch_threads()
-        self.constants_ = load_feature_constants() if constants is None else constants
-        cond = validate_conditions(conditions, source="training conditions")
+        self.vehicle_ = surrogate_vehicle(vehicle)
+        fs = feature_set(self.vehicle_.kind)
+        self.constants_ = (load_feature_constants(kind=fs.kind) if constants is None
+                           else constants)
+        if not isinstance(self.constants_, fs.constants):
+            raise InputError(f"a {fs.kind}'s features need {fs.constants.__name__}, got "
+                             f"{type(self.constants_).__name__}", field="constants")
+        cond = self._validated(conditions, "training conditions")
         x = derived_features(cond, self.constants_, mirror=self.mirror)
         y = self._canonical_targets(cond, tgamma)
         self.feature_mean_ = x.mean(axis=0)
@@ -358,9 +475,9 @@ class TgammaEnsemble:
         lo, hi = x.min(axis=0), x.max(axis=0)
         margin = BOUNDS_MARGIN * (hi - lo)
         self.bounds_ = {name: (float(lo[j] - margin[j]), float(hi[j] + margin[j]))
-                        for j, name in enumerate(FEATURES) if name in DOMAIN_FEATURES}
+                        for j, name in enumerate(fs.features) if name in fs.domain}
         if validation is not None:
-            vcond = validate_conditions(validation[0], source="validation conditions")
+            vcond = self._validated(validation[0], "validation conditions")
             xv = derived_features(vcond, self.constants_, mirror=self.mirror)
             yv = self._canonical_targets(vcond, validation[1])
         else:
@@ -369,22 +486,47 @@ class TgammaEnsemble:
         self._compile()
         return self
 
+    # -- the vehicle ---------------------------------------------------------------------
+    @property
+    def tgamma_columns_(self) -> tuple:
+        """The output Tγ columns (``tgamma_{wheel}``, the vehicle's wheels)."""
+        return self._vehicle().tgamma_columns
+
+    @property
+    def std_columns_(self) -> tuple:
+        """The output standard-deviation columns (``tgamma_{wheel}_std``)."""
+        return tuple(f"{c}_std" for c in self.tgamma_columns_)
+
+    @property
+    def feature_set_(self) -> FeatureSet:
+        return feature_set(self._vehicle().kind)
+
+    def _vehicle(self) -> SurrogateVehicle:
+        self._check_fitted()
+        return getattr(self, "vehicle_", None) or surrogate_vehicle(None)
+
+    def _validated(self, conditions, source) -> pd.DataFrame:
+        """Conditions validated for the vehicle (:meth:`SurrogateVehicle.validate`)."""
+        vehicle = getattr(self, "vehicle_", None) or surrogate_vehicle(None)
+        return vehicle.validate(conditions, source=source)
+
     def _canonical_targets(self, cond: pd.DataFrame, tgamma) -> np.ndarray:
-        missing = [c for c in TGAMMA_COLUMNS if c not in tgamma.columns]
+        columns = self.vehicle_.tgamma_columns
+        missing = [c for c in columns if c not in tgamma.columns]
         if missing:
             raise InputError(f"missing column(s) {missing}", file="targets", field=missing[0])
-        y = tgamma[list(TGAMMA_COLUMNS)].to_numpy(dtype=float)
+        y = tgamma[list(columns)].to_numpy(dtype=float)
         if len(y) != len(cond):
             raise InputError(f"{len(y)} target rows for {len(cond)} conditions", file="targets")
         bad = ~np.isfinite(y)
         if bad.any():
             i, j = np.argwhere(bad)[0]
             raise InputError("must be finite", file="targets", row=int(i) + 1,
-                             field=TGAMMA_COLUMNS[j])
+                             field=columns[j])
         if self.mirror:
             left = cond["curvature_1_m"].to_numpy() < 0
             y = y.copy()
-            y[left] = y[left][:, mirror_swap_index()]
+            y[left] = y[left][:, mirror_swap_index(columns)]
         return y
 
     def _train(self, x, y, xv, yv, on_progress):
@@ -509,7 +651,7 @@ class TgammaEnsemble:
             raise InputError(f"must be a positive integer, got {batch_size!r}",
                              field="batch_size")
         _warn_unknown_columns(conditions)
-        cond = validate_conditions(conditions, source="conditions")
+        cond = self._validated(conditions, "conditions")
         x = derived_features(cond, self.constants_, mirror=self.mirror)
         values = self._predict(x, batch_size=int(batch_size))
         finite = np.isfinite(values).all(axis=1)
@@ -518,28 +660,30 @@ class TgammaEnsemble:
             raise InputError("the surrogate's output is not finite for this condition (far "
                              f"outside its training domain: {_describe_domain(self, x[i])})",
                              file="conditions", row=i + 1)
+        columns = self.tgamma_columns_
         if self.mirror:
             left = cond["curvature_1_m"].to_numpy() < 0
             if left.any():
-                swap = mirror_swap_index()
+                swap = mirror_swap_index(columns)
                 values[left] = values[left][:, np.concatenate([swap, swap + len(swap)])]
         flag, which = self.domain_flags(x)
         if flag.any():
             log.warning("%d of %d conditions outside the training domain (first: row %d, %s)",
                         int(flag.sum()), len(flag), int(np.flatnonzero(flag)[0]) + 1,
                         which[np.flatnonzero(flag)[0]])
-        out = pd.DataFrame(values.astype(np.float64), columns=[*TGAMMA_COLUMNS, *STD_COLUMNS],
-                           index=cond.index)
+        out = pd.DataFrame(values.astype(np.float64),
+                           columns=[*columns, *self.std_columns_], index=cond.index)
         out["out_of_domain"] = flag
         out["out_of_domain_feature"] = which
         return out
 
     def domain_flags(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(outside any bound, name of the first feature outside) per row of features ``x``."""
-        names = list(FEATURES)
+        fs = self.feature_set_
+        names = fs.names
         which = np.full(len(x), "", dtype=object)
         flag = np.zeros(len(x), dtype=bool)
-        for name in reversed(DOMAIN_FEATURES):  # reversed: the first feature wins
+        for name in reversed(fs.domain):  # reversed: the first feature wins
             lo, hi = self.bounds_[name]
             col = x[:, names.index(name)]
             out = (col < lo) | (col > hi)
@@ -550,10 +694,10 @@ class TgammaEnsemble:
     def _predict(self, x: np.ndarray, *, batch_size: int) -> np.ndarray:
         """Ensemble mean (clipped at 0) and std [N] for features ``x`` (N, F).
 
-        Returns float32 (N, 24): the 12 means, then the 12 standard deviations.
+        Returns float32 (N, 2 k): the k wheels' means, then their standard deviations.
         """
         m = int(self.n_members)
-        n_out = len(TGAMMA_COLUMNS)
+        n_out = len(self.tgamma_columns_)
         out = np.empty((len(x), 2 * n_out), dtype=np.float32)
         with torch.inference_mode():
             xt = torch.as_tensor(x, dtype=torch.float32)
@@ -612,9 +756,11 @@ class TgammaEnsemble:
         sidecar = {
             "format": FORMAT,
             "weights_sha256": hashlib.sha256(blob).hexdigest(),
-            "features": [{"name": n, "unit": u, "meaning": d} for n, (u, d) in FEATURES.items()],
+            "vehicle": self._vehicle().describe(),
+            "features": [{"name": n, "unit": u, "meaning": d}
+                         for n, (u, d) in self.feature_set_.features.items()],
             "feature_constants": dataclasses.asdict(self.constants_),
-            "outputs": [{"name": c, "unit": "N"} for c in TGAMMA_COLUMNS],
+            "outputs": [{"name": c, "unit": "N"} for c in self.tgamma_columns_],
             "conditions": list(COLUMNS),
             "hyperparameters": {**self.get_params(), "hidden": list(self.hidden)},
             "scalers": {"feature_mean": self.feature_mean_.tolist(),
@@ -680,21 +826,25 @@ class TgammaEnsemble:
             log.info("%s: using %s (a save was interrupted before renaming it)", pt,
                      pending.name)
             js = pending
+        vehicle = sidecar_vehicle(side)
+        fs = feature_set(vehicle.kind)
         names = [f["name"] for f in side["features"]]
-        if names != list(FEATURES):
-            raise InputError(f"features {names} differ from this code's {list(FEATURES)}",
-                             file=js, field="features")
+        if names != fs.names:
+            raise InputError(f"features {names} differ from this code's {fs.names} for a "
+                             f"{fs.kind}", file=js, field="features")
         hp = side["hyperparameters"]
         model = cls(**{**hp, "hidden": tuple(hp["hidden"])})
-        model.constants_ = FeatureConstants(**side["feature_constants"])
+        model.vehicle_ = vehicle
+        model.constants_ = fs.constants(**side["feature_constants"])
         sc = side["scalers"]
         model.feature_mean_ = np.asarray(sc["feature_mean"], dtype=float)
         model.feature_scale_ = np.asarray(sc["feature_scale"], dtype=float)
         model.target_mean_ = np.asarray(sc["target_mean"], dtype=float)
         model.target_scale_ = np.asarray(sc["target_scale"], dtype=float)
-        model.bounds_ = {k: tuple(side["bounds"][k]) for k in DOMAIN_FEATURES}
+        model.bounds_ = {k: tuple(side["bounds"][k]) for k in fs.domain}
         state = _load_state(blob, pt)
-        net = BatchedMLP(int(hp["n_members"]), len(FEATURES), model.hidden, len(TGAMMA_COLUMNS))
+        net = BatchedMLP(int(hp["n_members"]), len(fs.features), model.hidden,
+                         len(vehicle.wheels))
         try:
             net.load_state_dict(state)
         except RuntimeError as exc:
@@ -714,8 +864,8 @@ class TgammaEnsemble:
 
 
 #: Sidecar keys the model writes itself (the rest is metadata).
-_MODEL_KEYS = ("format", "weights_sha256", "features", "outputs", "conditions", "scalers",
-               "bounds", "hyperparameters", "feature_constants")
+_MODEL_KEYS = ("format", "weights_sha256", "vehicle", "features", "outputs", "conditions",
+               "scalers", "bounds", "hyperparameters", "feature_constants")
 
 
 def _pending(base: Path) -> Path:
@@ -876,32 +1026,60 @@ def _object(fields: dict, *, optional: dict | None = None, exact: bool = False):
 
 
 _POSITIVE = _number(0, exclusive=True)
-#: What a sidecar must hold (keys beyond these are metadata: physics version, metrics, ...).
-SIDECAR_SCHEMA = _object({
-    "format": _string(),
-    "weights_sha256": _string(r"[0-9a-f]{64}", "a SHA-256 in hex (64 characters)"),
-    "features": _array(_object({"name": _string()}), length=len(FEATURES)),
-    "feature_constants": _object({
-        "rail_spacing_m": _POSITIVE, "gravity_m_s2": _POSITIVE,
-        "locomotive_mass_kg": _POSITIVE, "n_axles": _number(1, integer=True)}, exact=True),
-    "hyperparameters": _object({
-        "n_members": _number(2, integer=True),
-        "hidden": _array(_number(1, integer=True), min_length=1),
-        "max_epochs": _number(1, integer=True), "patience": _number(0, integer=True),
-        "batch_size": _number(1, integer=True), "learning_rate": _POSITIVE,
-        "weight_decay": _number(0), "mirror": _boolean,
-        "random_state": _number(integer=True)}, exact=True),
-    "scalers": _object({
-        "feature_mean": _array(_number(), length=len(FEATURES)),
-        "feature_scale": _array(_POSITIVE, length=len(FEATURES)),
-        "target_mean": _array(_number(), length=len(TGAMMA_COLUMNS)),
-        "target_scale": _array(_POSITIVE, length=len(TGAMMA_COLUMNS))}),
-    "bounds": _object({name: _interval for name in DOMAIN_FEATURES}),
-}, optional={"history": _object({})})
+#: Constraints of the feature constants' fields, by name.
+_CONSTANT_SPECS = {"rail_spacing_m": _POSITIVE, "gravity_m_s2": _POSITIVE,
+                   "locomotive_mass_kg": _POSITIVE, "n_axles": _number(1, integer=True)}
+#: The sidecar's ``vehicle`` record (absent in sidecars written before it: the locomotive).
+VEHICLE_SCHEMA = _object({
+    "name": _string(r"[A-Za-z0-9_.-]+", "a vehicle name"),
+    "kind": _string("|".join(VEHICLE_KINDS), f"one of {list(VEHICLE_KINDS)}"),
+    "wheels": _array(_string(r"\w+[lr]", "a wheel name ending in l or r"), min_length=1)})
+
+
+def sidecar_schema(kind: str = "locomotive", n_wheels: int = len(TGAMMA_COLUMNS)):
+    """What a sidecar of a ``kind`` vehicle with ``n_wheels`` wheels must hold (keys beyond
+    these are metadata: physics version, metrics, ...)."""
+    fs = feature_set(kind)
+    n_features = len(fs.features)
+    return _object({
+        "format": _string(),
+        "weights_sha256": _string(r"[0-9a-f]{64}", "a SHA-256 in hex (64 characters)"),
+        "features": _array(_object({"name": _string()}), length=n_features),
+        "feature_constants": _object({f.name: _CONSTANT_SPECS[f.name]
+                                      for f in dataclasses.fields(fs.constants)}, exact=True),
+        "hyperparameters": _HYPERPARAMETERS,
+        "scalers": _object({
+            "feature_mean": _array(_number(), length=n_features),
+            "feature_scale": _array(_POSITIVE, length=n_features),
+            "target_mean": _array(_number(), length=n_wheels),
+            "target_scale": _array(_POSITIVE, length=n_wheels)}),
+        "bounds": _object({name: _interval for name in fs.domain}),
+    }, optional={"history": _object({}), "vehicle": VEHICLE_SCHEMA,
+                 "outputs": _array(_object({"name": _string()}), length=n_wheels)})
+
+
+_HYPERPARAMETERS = _object({
+    "n_members": _number(2, integer=True),
+    "hidden": _array(_number(1, integer=True), min_length=1),
+    "max_epochs": _number(1, integer=True), "patience": _number(0, integer=True),
+    "batch_size": _number(1, integer=True), "learning_rate": _POSITIVE,
+    "weight_decay": _number(0), "mirror": _boolean,
+    "random_state": _number(integer=True)}, exact=True)
+#: The locomotive's sidecar schema (:func:`sidecar_schema`).
+SIDECAR_SCHEMA = sidecar_schema()
+
+
+def sidecar_vehicle(side: dict) -> SurrogateVehicle:
+    """The vehicle a (checked) sidecar records; a sidecar without one is the locomotive's."""
+    record = side.get("vehicle")
+    if record is None:
+        return surrogate_vehicle(None)
+    return SurrogateVehicle(record["name"], record["kind"], tuple(record["wheels"]))
 
 
 def read_sidecar(path) -> dict:
-    """A model's JSON sidecar, checked against :data:`SIDECAR_SCHEMA`.
+    """A model's JSON sidecar, checked against its vehicle's :func:`sidecar_schema` (the
+    locomotive's, :data:`SIDECAR_SCHEMA`, when it records no ``vehicle``).
 
     Raises
     ------
@@ -924,11 +1102,29 @@ def read_sidecar(path) -> dict:
         raise InputError(f"not a {FORMAT} sidecar (format {side.get('format')!r})",
                          file=path, field="format")
     try:
-        SIDECAR_SCHEMA(side, "")
+        schema = SIDECAR_SCHEMA
+        if isinstance(side, dict) and "vehicle" in side:
+            VEHICLE_SCHEMA(side["vehicle"], "vehicle")
+            schema = sidecar_schema(side["vehicle"]["kind"], len(side["vehicle"]["wheels"]))
+        schema(side, "")
+        if isinstance(side, dict) and "vehicle" in side:
+            _check_vehicle_record(side)
     except _Invalid as bad:
         raise InputError(bad.message if bad.where else f"the sidecar {bad.message}",
                          file=path, field=bad.where or None) from None
     return side
+
+
+def _check_vehicle_record(side: dict) -> None:
+    """The ``vehicle`` record's wheels are distinct and match the ``outputs``."""
+    wheels = side["vehicle"]["wheels"]
+    if len(set(wheels)) != len(wheels):
+        raise _Invalid("vehicle.wheels", "must be distinct wheel names")
+    if "outputs" in side:
+        names = [o["name"] for o in side["outputs"]]
+        if names != [f"tgamma_{w}" for w in wheels]:
+            raise _Invalid("outputs", f"must be the vehicle's tgamma_<wheel> columns in "
+                                      f"order, got {names}")
 
 
 def _warn_unknown_columns(conditions) -> None:
@@ -955,7 +1151,7 @@ def _warn_unknown_columns(conditions) -> None:
 
 def _describe_domain(model, features: np.ndarray) -> str:
     """The domain features of one row that lie outside the model's bounds, as text."""
-    names = list(FEATURES)
+    names = model.feature_set_.names
     out = [f"{n} = {features[names.index(n)]:.4g} not in [{lo:.4g}, {hi:.4g}]"
            for n, (lo, hi) in model.bounds_.items()
            if not lo <= features[names.index(n)] <= hi]
@@ -968,6 +1164,15 @@ def model_base(path) -> Path:
     return path.with_suffix("") if path.suffix in (".pt", ".json") else path
 
 
-def load_model(path=None) -> TgammaEnsemble:
-    """Load a surrogate (``path`` or the shipped default ``models/tgamma_ensemble``)."""
-    return TgammaEnsemble.load(DEFAULT_MODEL if path is None else path)
+def default_model_path(vehicle=None) -> Path:
+    """Base path of the shipped surrogate of ``vehicle``: ``models/tgamma_ensemble`` for the
+    locomotive, ``models/tgamma_NAME`` for another vehicle NAME (it may not exist)."""
+    name = vehicle_name(vehicle)
+    return DEFAULT_MODEL if name == LOCOMOTIVE else DEFAULT_MODEL.with_name(f"tgamma_{name}")
+
+
+def load_model(path=None, *, vehicle=None) -> TgammaEnsemble:
+    """Load a surrogate: ``path``, or the shipped one of ``vehicle`` (default the locomotive's
+    ``models/tgamma_ensemble``; :func:`default_model_path`). Either vehicle's model loads
+    from its path: the sidecar says which it is (``model.vehicle_``)."""
+    return TgammaEnsemble.load(default_model_path(vehicle) if path is None else path)

@@ -7,7 +7,8 @@ dataset hash. A model is *stale* when the physics it replaces has changed since:
 declared physics version, or fingerprint values outside the tolerance of
 :func:`physics.version.compare_fingerprints` (a last-digit difference between machines is
 not a change). A sidecar without a fingerprint falls back to comparing the version string
-(:func:`surrogate.generate.physics_version`).
+(:func:`surrogate.generate.physics_version`). Each vehicle's model is compared with its own
+vehicle's physics (the sidecar's ``vehicle``; none recorded: the locomotive).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 import pandas as pd
 
 from physics.errors import InputError
+from surrogate.doe import LOCOMOTIVE
 from surrogate.generate import physics_version
 from surrogate.model import DEFAULT_MODEL, model_base
 
@@ -57,10 +59,18 @@ def staleness(side: dict) -> str | None:
     record = side.get("physics_fingerprint")
     if isinstance(record, dict):
         return compare_fingerprints(record)
-    if side.get("physics_version") == physics_version():
+    current = physics_version(vehicle=sidecar_vehicle_name(side))
+    if side.get("physics_version") == current:
         return None
     return (f"no physics fingerprint recorded and the physics version "
-            f"{side.get('physics_version')!r} is not the current {physics_version()!r}")
+            f"{side.get('physics_version')!r} is not the current {current!r}")
+
+
+def sidecar_vehicle_name(side: dict) -> str:
+    """The vehicle a sidecar's model stands for (none recorded: the locomotive)."""
+    record = side.get("vehicle")
+    name = record.get("name") if isinstance(record, dict) else None
+    return name if isinstance(name, str) and name else LOCOMOTIVE
 
 
 def is_stale(path=None) -> bool:
@@ -78,7 +88,7 @@ def is_stale(path=None) -> bool:
 def list_models(folder=None) -> pd.DataFrame:
     """One row per model in ``folder`` (default ``models/``), newest first.
 
-    Columns: ``name``, ``path``, ``created_utc``, ``physics_version``,
+    Columns: ``name``, ``path``, ``vehicle``, ``created_utc``, ``physics_version``,
     ``physics_fingerprint`` (digest, or None), ``stale``, ``stale_reason``,
     ``dataset_hash``, ``n_rows``, ``n_members``, ``worst_r2``, ``worst_mae_n``,
     ``regime_agreement``.
@@ -95,7 +105,7 @@ def list_models(folder=None) -> pd.DataFrame:
         reason = staleness(side)
         rows.append({
             "name": js.stem, "path": str(js.with_suffix("")),
-            "created_utc": side.get("created_utc"),
+            "vehicle": sidecar_vehicle_name(side), "created_utc": side.get("created_utc"),
             "physics_version": side.get("physics_version"),
             "physics_fingerprint": record.get("digest") if isinstance(record, dict) else None,
             "stale": reason is not None, "stale_reason": reason,
@@ -105,7 +115,8 @@ def list_models(folder=None) -> pd.DataFrame:
             "worst_r2": worst.get("r2"), "worst_mae_n": worst.get("mae_n"),
             "regime_agreement": metrics.get("regime_agreement", {}).get("overall"),
         })
-    frame = pd.DataFrame(rows, columns=["name", "path", "created_utc", "physics_version",
+    frame = pd.DataFrame(rows, columns=["name", "path", "vehicle", "created_utc",
+                                        "physics_version",
                                         "physics_fingerprint", "stale", "stale_reason",
                                         "dataset_hash", "n_rows", "n_members", "worst_r2",
                                         "worst_mae_n", "regime_agreement"])

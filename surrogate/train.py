@@ -9,6 +9,10 @@ scikit-learn baseline (gradient-boosted trees on the same features and rows) is 
 same way and reported beside it. The uncertainty is checked too: the ensemble's standard
 deviation against the error on the test split, and inside against outside the domain.
 Everything goes into the model's JSON sidecar.
+
+The vehicle is the folder's (``attrs["vehicle"]`` of :func:`surrogate.generate.load_training_data`:
+the locomotive, or a wagon with its own wheels and features), so one :func:`train` serves
+every vehicle.
 """
 
 from __future__ import annotations
@@ -23,14 +27,14 @@ import pandas as pd
 
 from physics.conditions import COLUMNS, TGAMMA_COLUMNS
 from physics.errors import InputError
-from surrogate.doe import ID_COLUMN
+from surrogate.doe import ID_COLUMN, surrogate_vehicle
 from surrogate.generate import (
     frame_hash,
     git_commit,
     load_training_data,
     physics_fingerprint_of,
 )
-from surrogate.model import STD_COLUMNS, TgammaEnsemble, derived_features, model_base
+from surrogate.model import TgammaEnsemble, derived_features, model_base
 
 log = logging.getLogger(__name__)
 
@@ -52,14 +56,16 @@ def split_indices(n: int, *, seed: int, validation_fraction: float = VALIDATION_
     return np.sort(tr), np.sort(val), np.sort(test)
 
 
-def regression_metrics(y_true: np.ndarray, y_pred: np.ndarray) -> dict:
-    """Per-wheel R² [-], MAE [N] and maximum absolute error [N] (columns TGAMMA_COLUMNS)."""
+def regression_metrics(y_true: np.ndarray, y_pred: np.ndarray, *,
+                       columns=TGAMMA_COLUMNS) -> dict:
+    """Per-wheel R² [-], MAE [N] and maximum absolute error [N] (``columns``, default the
+    locomotive's TGAMMA_COLUMNS), and the ``worst`` of each."""
     err = y_pred - y_true
     ss_res = (err ** 2).sum(axis=0)
     ss_tot = ((y_true - y_true.mean(axis=0)) ** 2).sum(axis=0)
     r2 = 1.0 - ss_res / np.where(ss_tot > 0, ss_tot, np.nan)
     out = {}
-    for j, col in enumerate(TGAMMA_COLUMNS):
+    for j, col in enumerate(columns):
         out[col] = {"r2": float(r2[j]), "mae_n": float(np.abs(err[:, j]).mean()),
                     "max_error_n": float(np.abs(err[:, j]).max())}
     out["worst"] = {"r2": float(np.nanmin(r2)),
@@ -68,11 +74,13 @@ def regression_metrics(y_true: np.ndarray, y_pred: np.ndarray) -> dict:
     return out
 
 
-def regime_agreement(y_true: np.ndarray, y_pred: np.ndarray, rail_grade: str) -> dict:
+def regime_agreement(y_true: np.ndarray, y_pred: np.ndarray, rail_grade: str, *,
+                     columns=TGAMMA_COLUMNS) -> dict:
     """Fraction of (condition, wheel) pairs whose damage regime agrees, overall and per wheel.
 
     Regimes from :func:`physics.damage.damage_regime_code` (none, RCF, wear, severe wear);
-    ``all_wheels`` is the fraction of conditions where all 12 wheels agree.
+    ``all_wheels`` is the fraction of conditions where all the vehicle's wheels agree
+    (``columns``: the per-wheel names, default the locomotive's).
     """
     from physics.damage import damage_regime_code
 
@@ -82,7 +90,7 @@ def regime_agreement(y_true: np.ndarray, y_pred: np.ndarray, rail_grade: str) ->
     out = {"rail_grade": rail_grade, "overall": float(same.mean()),
            "all_wheels": float(same.all(axis=1).mean()), "worst_wheel": float(
                same.mean(axis=0).min())}
-    out["per_wheel"] = {c: float(same[:, j].mean()) for j, c in enumerate(TGAMMA_COLUMNS)}
+    out["per_wheel"] = {c: float(same[:, j].mean()) for j, c in enumerate(columns)}
     return out
 
 
@@ -98,8 +106,9 @@ def uncertainty_checks(model: TgammaEnsemble, conditions: pd.DataFrame, y_true: 
     """
     from scipy.stats import spearmanr
 
-    std = pred[list(STD_COLUMNS)].to_numpy().ravel()
-    err = np.abs(pred[list(TGAMMA_COLUMNS)].to_numpy() - y_true).ravel()
+    std_cols, tg_cols = list(model.std_columns_), list(model.tgamma_columns_)
+    std = pred[std_cols].to_numpy().ravel()
+    err = np.abs(pred[tg_cols].to_numpy() - y_true).ravel()
     rho = float(spearmanr(std, err).statistic)
     lo, hi = np.quantile(std, [0.1, 0.9])
     outside = conditions[list(COLUMNS)].copy().reset_index(drop=True)
@@ -117,7 +126,7 @@ def uncertainty_checks(model: TgammaEnsemble, conditions: pd.DataFrame, y_true: 
             "mean_abs_error_top_std_decile_n": float(err[std >= hi].mean()),
             "mean_abs_error_bottom_std_decile_n": float(err[std <= lo].mean()),
             "mean_std_inside_n": float(std.mean()),
-            "mean_std_outside_n": float(pred_out[list(STD_COLUMNS)].to_numpy().mean()),
+            "mean_std_outside_n": float(pred_out[std_cols].to_numpy().mean()),
             "fraction_flagged_inside": float(pred["out_of_domain"].mean()),
             "fraction_flagged_outside": float(pred_out["out_of_domain"].mean())}
 
@@ -159,8 +168,14 @@ def train(data, out, n_members: int = 5, seed: int = 0, max_epochs: int = 400,
     Returns
     -------
     dict
-        ``path`` (base path of the model), ``worst_r2``, ``worst_mae_n``,
-        ``regime_agreement``, ``metrics`` (as in the sidecar).
+        ``path`` (base path of the model), ``vehicle`` (the folder's), ``worst_r2``,
+        ``worst_mae_n``, ``regime_agreement``, ``training_time_s`` (reading, fitting),
+        ``metrics`` (as in the sidecar).
+
+    Notes
+    -----
+    The vehicle is the folder's (:func:`surrogate.generate.load_training_data`): its wheels
+    are the outputs and its kind selects the features (:data:`surrogate.model.FEATURE_SETS`).
 
     Raises
     ------
@@ -172,39 +187,44 @@ def train(data, out, n_members: int = 5, seed: int = 0, max_epochs: int = 400,
     """
     start = time.perf_counter()
     frame = load_training_data(data)  # every chunk checked against the folder's plan
-    cols = [ID_COLUMN, *COLUMNS, *TGAMMA_COLUMNS]
+    vehicle = surrogate_vehicle(frame.attrs.get("vehicle"))
+    columns = list(vehicle.tgamma_columns)
+    cols = [ID_COLUMN, *COLUMNS, *columns]
     dataset_hash = frame_hash(frame[cols])
     (version,) = frame.attrs["physics_versions"]
     tr, va, te = split_indices(len(frame), seed=seed)
-    cond, y = frame[list(COLUMNS)], frame[list(TGAMMA_COLUMNS)]
+    cond, y = frame[list(COLUMNS)], frame[columns]
     model = TgammaEnsemble(n_members=n_members, hidden=tuple(hidden), max_epochs=max_epochs,
                            patience=patience, batch_size=batch_size,
                            learning_rate=learning_rate, mirror=mirror, random_state=seed)
     model.fit(cond.iloc[tr], y.iloc[tr], validation=(cond.iloc[va], y.iloc[va]),
-              on_progress=on_progress)
+              on_progress=on_progress, vehicle=vehicle)
     fit_time = time.perf_counter() - start
     y_test = y.iloc[te].to_numpy()
     pred = model.predict(cond.iloc[te])
-    y_hat = pred[list(TGAMMA_COLUMNS)].to_numpy()
-    metrics = {"network": regression_metrics(y_test, y_hat),
-               "regime_agreement": regime_agreement(y_test, y_hat, rail_grade),
+    y_hat = pred[columns].to_numpy()
+    metrics = {"network": regression_metrics(y_test, y_hat, columns=columns),
+               "regime_agreement": regime_agreement(y_test, y_hat, rail_grade,
+                                                    columns=columns),
                "uncertainty": uncertainty_checks(model, cond.iloc[te], y_test, pred, seed)}
     metrics["constant_predictor"] = regression_metrics(
-        y_test, np.broadcast_to(y.iloc[tr].to_numpy().mean(axis=0), y_test.shape))["worst"]
+        y_test, np.broadcast_to(y.iloc[tr].to_numpy().mean(axis=0), y_test.shape),
+        columns=columns)["worst"]
     if baseline:
         t0 = time.perf_counter()
-        x_all = derived_features(model_validated(cond), model.constants_, mirror=False)
+        x_all = derived_features(model_validated(cond, vehicle), model.constants_,
+                                 mirror=False)
         base = fit_baseline(x_all[tr], y.iloc[tr].to_numpy(), seed)
         y_base = base.predict(x_all[te])
         metrics["baseline"] = {"estimator": "sklearn MultiOutputRegressor("
                                             "HistGradientBoostingRegressor)",
-                               **regression_metrics(y_test, y_base),
-                               "regime_agreement": regime_agreement(y_test, y_base,
-                                                                    rail_grade)["overall"],
+                               **regression_metrics(y_test, y_base, columns=columns),
+                               "regime_agreement": regime_agreement(
+                                   y_test, y_base, rail_grade, columns=columns)["overall"],
                                "fit_time_s": time.perf_counter() - t0}
     meta = {
         "physics_version": version,
-        "physics_fingerprint": physics_fingerprint_of(version),
+        "physics_fingerprint": physics_fingerprint_of(version, vehicle=vehicle),
         "git_commit": git_commit(),
         "dataset_hash": dataset_hash,
         "dataset": {"path": str(Path(data)), "n_rows": int(len(frame)),
@@ -221,12 +241,13 @@ def train(data, out, n_members: int = 5, seed: int = 0, max_epochs: int = 400,
     worst = metrics["network"]["worst"]
     log.info("trained %s: worst R2 %.4f, worst MAE %.2f N", base_path, worst["r2"],
              worst["mae_n"])
-    return {"path": str(base_path), "worst_r2": worst["r2"], "worst_mae_n": worst["mae_n"],
-            "regime_agreement": metrics["regime_agreement"]["overall"], "metrics": metrics}
+    return {"path": str(base_path), "vehicle": vehicle.name, "worst_r2": worst["r2"],
+            "worst_mae_n": worst["mae_n"],
+            "regime_agreement": metrics["regime_agreement"]["overall"],
+            "training_time_s": fit_time, "metrics": metrics}
 
 
-def model_validated(cond: pd.DataFrame) -> pd.DataFrame:
-    """The operating-condition table validated (defaults filled), for feature computation."""
-    from physics.conditions import validate_conditions
-
-    return validate_conditions(cond, source="training data")
+def model_validated(cond: pd.DataFrame, vehicle=None) -> pd.DataFrame:
+    """The operating-condition table validated for ``vehicle`` (defaults filled), for
+    feature computation (:meth:`surrogate.doe.SurrogateVehicle.validate`)."""
+    return surrogate_vehicle(vehicle).validate(cond, source="training data")
