@@ -111,7 +111,13 @@ def _scan_settings(args):
                         end_m=args.end_m, direction=args.direction,
                         friction_coefficient=args.friction, driver=args.driver,
                         traffic_mgt_per_year=args.traffic_mgt_per_year, as_of=args.as_of,
-                        wagon_fraction=args.wagon_fraction, grinding=grinding)
+                        wagon_fraction=args.wagon_fraction, grinding=grinding,
+                        vehicle_models={"locomotive": "surrogate",
+                                        "wagon": _WAGON_MODELS[args.wagon_model]})
+
+
+#: ``--wagon-model`` choices -> ScanSettings.vehicle_models names.
+_WAGON_MODELS = {"auto": "auto", "surrogate": "surrogate", "fraction": "locomotive_fraction"}
 
 
 def _print_scan(summary, out) -> None:
@@ -119,12 +125,20 @@ def _print_scan(summary, out) -> None:
     heavy = [v["min_mgt_to_heavy"] for v in tot.values() if v["min_mgt_to_heavy"] is not None]
     ood = summary["out_of_domain"]
     g = summary["grinding"]
+    wm = summary.get("wagon_model") or {}
     print(f"scan: {summary['route']['length_km']:.1f} km, {summary['segments']} segments x 2 "
           f"rails -> {out}")
+    if wm.get("name") == "surrogate":
+        print(f"  wagons: their own surrogate ({wm.get('vehicle')}, "
+              f"{(wm.get('file') or {}).get('path', wm.get('path'))})")
+    elif wm.get("name") == "locomotive_fraction":
+        print(f"  wagons: {wm['fraction']:g} x vehicle {wm['reference_vehicle']}'s damage per "
+              "axle pass (the paper's rule)")
     for rail, v in tot.items():
         c = v["severity_counts"]
         print(f"  {rail:5s} rail: peak {v['peak_rcf_per_100mgt'] * 1e6:.2f}e-6 per 100 MGT at "
-              f"{v['peak_start_m']:.0f} m; segments heavy {c['heavy']}, severe {c['severe']}")
+              f"{v['peak_start_m']:.0f} m; segments heavy {c['heavy']}, severe {c['severe']}; "
+              f"locomotives' share {100 * v['mean_locomotive_share']:.0f} %")
     print(f"  first heavy RCF after {min(heavy):.1f} MGT" if heavy
           else "  no segment reaches heavy RCF")
     print(f"  grinding plan: {g['sites']} site(s), {g['length_m'] / 1e3:.2f} km within "
@@ -143,7 +157,8 @@ def _cmd_scan(args) -> int:
         with progress_bar("scan", not args.quiet) as cb:
             summary = scan_to_dir(args.routes[0], out, train_path=args.train,
                                   model_path=args.model, settings=settings,
-                                  initial_damage_path=args.initial_damage, on_progress=cb)
+                                  initial_damage_path=args.initial_damage, on_progress=cb,
+                                  vehicle_model_paths=args.wagon_surrogate)
         _print_scan(summary, out)
         return 0
     for name in ("start_m", "end_m", "initial_damage"):
@@ -152,7 +167,7 @@ def _cmd_scan(args) -> int:
     with progress_bar("scan routes", not args.quiet) as cb:
         net = scan_network(args.routes, out, train_path=args.train, model_path=args.model,
                            settings=settings, n_jobs=args.jobs, scheduler=args.scheduler,
-                           on_progress=cb)
+                           on_progress=cb, vehicle_model_paths=args.wagon_surrogate)
     print(f"scan: {len(net['routes'])} routes -> {out} (one folder each)")
     for r in net["routes"]:
         print(f"  {r['folder']}: {r['length_km']:.1f} km, {r['grinding_sites']} grinding "
@@ -238,7 +253,9 @@ def build_parser() -> argparse.ArgumentParser:
                                     "MGT to heavy RCF, grinding plan",
                        description="Scan one or more routes: the whole train runs each route "
                                    "(LTS), every locomotive gets Tγ per wheel from the "
-                                   "surrogate, wagons per the wagon model; writes "
+                                   "surrogate, every wagon from its own surrogate when one is "
+                                   "shipped (else the paper's 90 % rule; --wagon-model); "
+                                   "writes "
                                    "segments.csv/.parquet, grinding_plan.csv, summary.json and "
                                    "rcf_along_route.png.")
     p.add_argument("routes", nargs="+", metavar="ROUTE.csv", help="route file(s)")
@@ -270,9 +287,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--driver", choices=["speed_limit", "train"], default="speed_limit",
                    help="speed_limit: follow the route's limits (default); train: the train "
                         "file's driver")
+    p.add_argument("--wagon-model", choices=list(_WAGON_MODELS), default="auto",
+                   help="wagons' damage: surrogate = the wagon type's own surrogate "
+                        "(models/tgamma_<type>, or --wagon-surrogate); fraction = the paper's "
+                        "rule, --wagon-fraction x the lead locomotive's; auto (default) = the "
+                        "surrogate when there is one, else the rule")
+    p.add_argument("--wagon-surrogate", action="append", default=None, metavar="PATH",
+                   help="a wagon type's surrogate model (its sidecar names the vehicle; "
+                        "repeatable; default the shipped models/tgamma_<type>)")
     p.add_argument("--wagon-fraction", type=float, default=0.9,
-                   help="wagon damage as a fraction of the lead locomotive's per axle pass "
-                        "(the paper's 0.9)")
+                   help="with the paper's rule: wagon damage as a fraction of the lead "
+                        "locomotive's per axle pass (0.9)")
     p.add_argument("--horizon-mgt", type=float, default=None,
                    help="grinding plan: sites reaching heavy RCF within this traffic [MGT] "
                         "(default 50)")

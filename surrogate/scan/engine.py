@@ -23,9 +23,12 @@ surrogate core, never the CLI or the app). :func:`scan_route` is a pure function
    wheel from the surrogate at its own conditions (a trailing locomotive has its own coupler
    force), the index d_vw = rcf_damage(Tγ) per wheel pass, and each wheel's distance-weighted
    mean along the segment at its own chainage (:func:`physics.damage.segment_means_by_wheel`,
-   the definition of :func:`physics.damage.rcf_per_segment`); :class:`LocomotiveFractionDamageModel`
-   gives a wagon wheel 0.9 × the reference locomotive's mean index on that rail (the paper's
-   section 6), until a wagon model exists.
+   the definition of :func:`physics.damage.rcf_per_segment`); a wagon type with a surrogate of
+   its own (``vehicle_surrogates``; the file edges load the shipped ``models/tgamma_<type>``)
+   gets the same from it, at each wagon's own speed and FLong with notch 0 and at its own
+   wheelsets' chainage; :class:`LocomotiveFractionDamageModel` gives a wagon wheel 0.9 × the
+   reference locomotive's mean index on that rail (the paper's section 6), the rule for a
+   wagon type without a surrogate or when chosen.
 4. **Accounting** per segment and rail (:func:`physics.damage.rail_damage_accounting`, the
    conventions in :mod:`physics.damage`): damage per train pass Σ_v Σ_w d_vw, per MGT, RCF per
    100 MGT, severity, MGT (and dates, with a traffic) to light, medium and heavy from an
@@ -94,22 +97,43 @@ from surrogate.scan.vehicles import (
 
 log = logging.getLogger(__name__)
 
-def _resolve_models(train: Train, model, settings: ScanSettings) -> list:
-    """One damage model object per vehicle (shared objects for equal specs)."""
+def _resolve_models(train: Train, model, settings: ScanSettings,
+                    vehicle_surrogates=None) -> list:
+    """One damage model object per vehicle (shared objects for equal specs and surrogates).
+
+    ``"surrogate"``: the vehicle type's surrogate (``vehicle_surrogates[type]``; for a
+    locomotive type without one, ``model``); ``"auto"``: that surrogate when there is one,
+    else ``"locomotive_fraction"``.
+    """
+    surrogates = dict(vehicle_surrogates or {})
     made = {}
 
-    def build(spec):
+    def surrogate_for(v):
+        m = surrogates.get(v.name)
+        return model if m is None and v.kind == "locomotive" else m
+
+    def build(spec, v):
         if not isinstance(spec, str):
             return spec
-        if spec not in made:
-            if spec == "surrogate":
-                if model is None:
+        m = surrogate_for(v)
+        if spec == "auto":
+            spec = "surrogate" if m is not None else "locomotive_fraction"
+        if spec == "surrogate":
+            if m is None:
+                if v.kind == "locomotive":
                     raise InputError("the 'surrogate' vehicle model needs a surrogate model",
                                      field="model")
-                made[spec] = SurrogateDamageModel(model, torch_threads=settings.torch_threads)
-            else:
-                made[spec] = LocomotiveFractionDamageModel(settings.wagon_fraction,
-                                                           settings.reference_vehicle)
+                raise InputError(f"no surrogate for vehicle type {v.name!r} ({v.kind}): give "
+                                 f"one (the file edges load models/tgamma_{v.name}) or use "
+                                 "'locomotive_fraction'", field="vehicle_models")
+            _check_surrogate_vehicle(m, v)
+            key = ("surrogate", id(m))
+            if key not in made:
+                made[key] = SurrogateDamageModel(m, torch_threads=settings.torch_threads)
+            return made[key]
+        if spec not in made:
+            made[spec] = LocomotiveFractionDamageModel(settings.wagon_fraction,
+                                                       settings.reference_vehicle)
         return made[spec]
 
     out = []
@@ -119,8 +143,22 @@ def _resolve_models(train: Train, model, settings: ScanSettings) -> list:
             raise InputError(f"no damage model for vehicle type {v.name!r} ({v.kind}); "
                              f"vehicle_models has {sorted(settings.vehicle_models)}",
                              field="vehicle_models")
-        out.append(build(spec))
+        out.append(build(spec, v))
     return out
+
+
+def _check_surrogate_vehicle(model, vehicle_type) -> None:
+    """A surrogate that names its vehicle (``model.vehicle_``) must be of the type's kind, and
+    a wagon's must be of that very type."""
+    v = getattr(model, "vehicle_", None)
+    if v is None:
+        return
+    kind, name = getattr(v, "kind", None), getattr(v, "name", None)
+    if kind != vehicle_type.kind or (kind != "locomotive" and name != vehicle_type.name):
+        raise InputError(f"the surrogate for vehicle type {vehicle_type.name!r} "
+                         f"({vehicle_type.kind}) was trained for {name!r} ({kind})",
+                         field="model" if vehicle_type.kind == "locomotive"
+                         else "vehicle_models")
 
 # ================================================================================ result
 @dataclasses.dataclass(frozen=True)
@@ -380,7 +418,8 @@ def _entry_speed(route, start_run, driver, settings):
 
 
 def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | None = None,
-               *, initial_damage=None, on_progress=None) -> ScanResult:
+               *, initial_damage=None, on_progress=None,
+               vehicle_surrogates=None) -> ScanResult:
     """Scan a route: RCF damage per segment and rail from every vehicle of the train.
 
     Parameters
@@ -399,6 +438,10 @@ def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | 
         :func:`initial_damage_on_grid`), e.g. accumulated since the last grinding.
     on_progress : callable(done, total), optional
         Progress (fraction of the work; the LTS is most of it).
+    vehicle_surrogates : mapping of str -> object, optional
+        Surrogates by vehicle type name (e.g. ``{"wagon_ore_92t": load_model(vehicle=
+        "wagon_ore_92t")}``): the ``"surrogate"`` model of that type, and what ``"auto"`` (the
+        wagons' default) uses when given; a wagon type without one gets the paper's rule.
 
     Returns
     -------
@@ -437,7 +480,7 @@ def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | 
     initial = initial_damage_on_grid(      # (m, 2), route-file rails
         initial_damage, edges, source=(getattr(initial_damage, "attrs", {}) or {}).get(
             "file", "initial_damage"))
-    models = _resolve_models(train, model, settings)
+    models = _resolve_models(train, model, settings, vehicle_surrogates)
 
     # ---------------------------------------------------------------- the run's geometry
     reverse = settings.direction == "reverse"
@@ -496,6 +539,8 @@ def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | 
     t0 = time.perf_counter()
     speed, flong, notch, covered = _vehicle_conditions(samples, x_rec, v_rec, fl_rec,
                                                        notch_rec)
+    # a vehicle without traction (a wagon) runs at notch 0 whatever the locomotives' notch
+    notch[np.array([v.kind != "locomotive" for v in train.vehicles])] = 0
     curv_p = np.asarray(run_route.curvature_1_m(samples))
     cant_p = np.asarray(run_route.cant_m(samples))
     if mu is not None:
@@ -509,6 +554,7 @@ def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | 
     # --------------------------------------------------------------- vehicle-damage models
     results = {}
     model_time = {}
+    wagon_surrogate_time = 0.0
     pending = list(range(train.n_vehicles))
     while pending:
         ready = [i for i in pending
@@ -530,7 +576,10 @@ def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | 
                 references=refs)
             t0 = time.perf_counter()
             out = m.evaluate(batch)
-            model_time[m.name] = model_time.get(m.name, 0.0) + time.perf_counter() - t0
+            dt = time.perf_counter() - t0
+            model_time[m.name] = model_time.get(m.name, 0.0) + dt
+            if m.name == "surrogate" and train.vehicles[ids[0]].kind != "locomotive":
+                wagon_surrogate_time += dt
             if len(out) != len(ids):
                 raise InputError(f"model {m.name!r} returned {len(out)} results for "
                                  f"{len(ids)} vehicles", field="vehicle_models")
@@ -539,6 +588,7 @@ def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | 
                 on_progress(0.9 + 0.08 * len(results) / train.n_vehicles, 1.0)
         pending = [i for i in pending if i not in results]
     timings["surrogate_s"] = model_time.get("surrogate", 0.0)
+    timings["surrogate_wagons_s"] = wagon_surrogate_time
     timings["vehicle_models_s"] = dict(model_time)
 
     # ------------------------------------------------------------------------ accounting

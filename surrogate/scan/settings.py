@@ -120,8 +120,11 @@ class GrindingSettings:
         return min(options) if options else 50.0
 
 
-#: The default vehicle-damage model names per vehicle kind (see ScanSettings.vehicle_models).
-DEFAULT_VEHICLE_MODELS = {"locomotive": "surrogate", "wagon": "locomotive_fraction"}
+#: The default vehicle-damage model names per vehicle kind (see ScanSettings.vehicle_models):
+#: wagons get their own surrogate when one is given (shipped), else the paper's rule.
+DEFAULT_VEHICLE_MODELS = {"locomotive": "surrogate", "wagon": "auto"}
+#: Names of the vehicle-damage models a ScanSettings.vehicle_models value may give.
+VEHICLE_MODEL_NAMES = ("surrogate", "locomotive_fraction", "auto")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -168,10 +171,13 @@ class ScanSettings:
     vehicle_models : mapping
         Vehicle type name or kind (``"locomotive"``, ``"wagon"``) -> a
         :class:`VehicleDamageModel`, or ``"surrogate"`` (:class:`SurrogateDamageModel` of the
-        model given to :func:`scan_route`) or ``"locomotive_fraction"``
+        type's surrogate: one given to :func:`scan_route` in ``vehicle_surrogates``, else for
+        a locomotive its ``model``), ``"locomotive_fraction"``
         (:class:`LocomotiveFractionDamageModel` with ``wagon_fraction`` and
-        ``reference_vehicle``). A type name wins over its kind. Default
-        :data:`DEFAULT_VEHICLE_MODELS`.
+        ``reference_vehicle``: the paper's rule) or ``"auto"`` (the type's surrogate when
+        there is one, else ``"locomotive_fraction"``). A type name wins over its kind.
+        Default :data:`DEFAULT_VEHICLE_MODELS` (wagons ``"auto"``: the file edges, and so
+        ``railtwin scan``, load the shipped ``models/tgamma_<wagon type>`` when present).
     wagon_fraction : float
         Fraction of the reference locomotive's damage per axle pass for
         ``"locomotive_fraction"``, in (0, 1] (0.9: the paper's section 6).
@@ -249,10 +255,10 @@ class ScanSettings:
             raise InputError("must map vehicle types or kinds to models", field="vehicle_models")
         for key, m in self.vehicle_models.items():
             if isinstance(m, str):
-                if m not in ("surrogate", "locomotive_fraction"):
-                    raise InputError(f"unknown model {m!r} for {key!r}; valid are 'surrogate', "
-                                     "'locomotive_fraction' or a VehicleDamageModel",
-                                     field="vehicle_models")
+                if m not in VEHICLE_MODEL_NAMES:
+                    raise InputError(f"unknown model {m!r} for {key!r}; valid are "
+                                     f"{', '.join(map(repr, VEHICLE_MODEL_NAMES))} or a "
+                                     "VehicleDamageModel", field="vehicle_models")
             elif not isinstance(m, VehicleDamageModel):
                 raise InputError(f"the model for {key!r} is not a VehicleDamageModel",
                                  field="vehicle_models")

@@ -1,7 +1,8 @@
 """Vehicle-damage models of the route scan: one per vehicle type, replaceable.
 
 :class:`SurrogateDamageModel` gives a vehicle Tγ per wheel from a surrogate at its own
-conditions; :class:`LocomotiveFractionDamageModel` is the paper's method for wagons (a wagon
+conditions (a locomotive's surrogate, or a wagon's: :func:`surrogate.load_model` loads
+either); :class:`LocomotiveFractionDamageModel` is the paper's method for wagons (a wagon
 does 90 % of a locomotive's damage, Ahmad et al. 2023, section 6). Any object meeting
 :class:`VehicleDamageModel` plugs in through ``ScanSettings.vehicle_models``.
 """
@@ -42,7 +43,7 @@ class VehicleBatch:
     speed_m_s, coupler_force_n : numpy.ndarray, shape (len(vehicles), p)
         Each vehicle's speed [m/s] and FLong [N] when its centre is at each sample.
     notch : numpy.ndarray of int8, shape (len(vehicles), p)
-        The notch then.
+        The notch then (0 for a vehicle without traction: a wagon).
     covered : numpy.ndarray of int, shape (len(vehicles), 2)
         Range [i0, i1) of the samples each vehicle's centre passed (all of them in a normal
         scan).
@@ -67,13 +68,21 @@ class VehicleBatch:
 
     def conditions(self, j: int) -> pd.DataFrame:
         """Operating conditions (DESIGN.md columns) of the j-th vehicle at its covered samples."""
-        i0, i1 = (int(i) for i in self.covered[j])
+        return self.conditions_of([j])
+
+    def conditions_of(self, js) -> pd.DataFrame:
+        """The conditions of the vehicles ``js`` (positions in the batch), one after the other,
+        each at its covered samples."""
+        parts = [(int(j), *(int(i) for i in self.covered[j])) for j in js]
+        def cat(arrays):
+            return np.concatenate(arrays) if arrays else np.empty(0)
         return pd.DataFrame({
-            "speed_m_s": np.maximum(self.speed_m_s[j, i0:i1], 0.0),
-            "notch": self.notch[j, i0:i1].astype(int),
-            "curvature_1_m": self.curvature_1_m[i0:i1], "cant_m": self.cant_m[i0:i1],
-            "friction_coefficient": self.friction_coefficient[i0:i1],
-            "coupler_force_n": self.coupler_force_n[j, i0:i1]})
+            "speed_m_s": np.maximum(cat([self.speed_m_s[j, a:b] for j, a, b in parts]), 0.0),
+            "notch": cat([self.notch[j, a:b] for j, a, b in parts]).astype(int),
+            "curvature_1_m": cat([self.curvature_1_m[a:b] for _, a, b in parts]),
+            "cant_m": cat([self.cant_m[a:b] for _, a, b in parts]),
+            "friction_coefficient": cat([self.friction_coefficient[a:b] for _, a, b in parts]),
+            "coupler_force_n": cat([self.coupler_force_n[j, a:b] for j, a, b in parts])})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -152,41 +161,55 @@ class SurrogateDamageModel:
     ----------
     model : object
         With ``predict(conditions) -> DataFrame`` giving ``tgamma_<wheel>``,
-        ``tgamma_<wheel>_std`` and ``out_of_domain`` (:func:`surrogate.load_model`; a wagon
-        surrogate with wheels ``11l..22r`` fits too).
+        ``tgamma_<wheel>_std`` and ``out_of_domain`` (:func:`surrogate.load_model`: the
+        locomotive's surrogate, or a wagon's with wheels ``11l..22r``).
     wheelset_offsets_m : array_like, optional
         Offset of each wheelset ahead of the vehicle centre [m], in the order of the wheel
-        names; default the locomotive multibody model's (``LocomotiveModel.x``: ±6.85 ± 1.9 m,
-        the paper's Table 2).
+        names; default those of the model's vehicle (``model.vehicle_``, its multibody model's
+        ``x[n_frames:]``: the locomotive's ±6.85 ± 1.9 m, the paper's Table 2; the ore
+        wagon's ±3.5 ± 0.9145 m); the locomotive's for a model that names no vehicle.
     torch_threads : int
         Torch threads during prediction (restored afterwards).
+    max_rows : int
+        Conditions per ``predict`` call at most (whole vehicles; bounds the memory of a batch
+        of 160 wagons over a long route).
 
     Notes
     -----
     For each vehicle: conditions at its covered samples -> Tγ_w (N, k) -> d_w = rcf_damage(Tγ_w)
     -> the distance-weighted mean of Tγ_w, d_w, the std and the out-of-domain flag along each
     segment at the wheel's own chainage (centre + offset;
-    :func:`physics.damage.segment_means_by_wheel`). All vehicles of a batch go through one
-    ``predict`` call. The model's steady state stands for the vehicle's state at each sample
-    (an approximation: transients such as the wheelsets' spin-up after a notch change are not
-    modelled; the surrogate was trained on the steady physics).
+    :func:`physics.damage.segment_means_by_wheel`). The vehicles of a batch go through
+    ``predict`` together, in groups of at most ``max_rows`` conditions. The model's steady state
+    stands for the vehicle's state at each sample (an approximation: transients such as the
+    wheelsets' spin-up after a notch change are not modelled; the surrogate was trained on the
+    steady physics).
     """
 
     name = "surrogate"
 
-    def __init__(self, model, *, wheelset_offsets_m=None, torch_threads: int = 1):
+    def __init__(self, model, *, wheelset_offsets_m=None, torch_threads: int = 1,
+                 max_rows: int = 1 << 18):
         if not hasattr(model, "predict"):
             raise InputError("a surrogate needs a predict(conditions) method", field="model")
         self.model = model
         self.wheelset_offsets_m = (None if wheelset_offsets_m is None
                                    else np.asarray(wheelset_offsets_m, dtype=float))
         self.torch_threads = int(torch_threads)
+        if isinstance(max_rows, bool) or int(max_rows) != max_rows or max_rows < 1:
+            raise InputError(f"must be a positive integer, got {max_rows!r}", field="max_rows")
+        self.max_rows = int(max_rows)
+
+    @property
+    def vehicle(self) -> str | None:
+        """The name of the model's vehicle (``model.vehicle_``), None if it names none."""
+        v = getattr(self.model, "vehicle_", None)
+        return getattr(v, "name", None)
 
     def _offsets(self, n_wheels):
         if self.wheelset_offsets_m is None:
-            from physics.vehicle import default_model
-
-            self.wheelset_offsets_m = np.asarray(default_model().x[3:], dtype=float)
+            self.wheelset_offsets_m = wheelset_offsets_m(
+                getattr(getattr(self.model, "vehicle_", None), "physics_vehicle", None))
         off = np.repeat(self.wheelset_offsets_m, 2)
         if off.size != n_wheels:
             raise InputError(f"{self.wheelset_offsets_m.size} wheelset offsets for "
@@ -195,29 +218,52 @@ class SurrogateDamageModel:
 
     def describe(self) -> dict:
         meta = getattr(self.model, "metadata_", {}) or {}
-        return {"name": self.name, "model": type(self.model).__name__,
-                "physics_version": meta.get("physics_version"),
-                "created_utc": meta.get("created_utc"),
-                "dataset_hash": meta.get("dataset_hash"),
-                "method": "Tγ per wheel from the surrogate at the vehicle's own conditions; "
-                          "index per wheel pass from Tγ; distance-weighted mean per segment"}
+        path = getattr(self.model, "path_", None)
+        out = {"name": self.name, "model": type(self.model).__name__,
+               "vehicle": self.vehicle,
+               "path": None if path is None else str(path),
+               "physics_version": meta.get("physics_version"),
+               "created_utc": meta.get("created_utc"),
+               "dataset_hash": meta.get("dataset_hash"),
+               "method": "Tγ per wheel from the surrogate at the vehicle's own conditions; "
+                         "index per wheel pass from Tγ; distance-weighted mean per segment"}
+        if self.wheelset_offsets_m is not None:
+            out["wheelset_offsets_m"] = [float(x) for x in self.wheelset_offsets_m]
+        return out
 
     def requires(self, vehicles) -> tuple:
         return ()
 
     def evaluate(self, batch: VehicleBatch) -> list:
-        frames = [batch.conditions(j) for j in range(len(batch.vehicles))]
-        sizes = [len(f) for f in frames]
-        if sum(sizes) == 0:
+        sizes = [max(0, int(b) - int(a)) for a, b in batch.covered]
+        live = [j for j, n in enumerate(sizes) if n >= 2]
+        if not live:
             raise InputError("no vehicle passed a sample point", field="samples")
-        cond = pd.concat(frames, ignore_index=True)
+        out = [None] * len(sizes)
+        for group in _groups(live, [sizes[j] for j in live], self.max_rows):
+            for j, wd in zip(group, self._evaluate_group(batch, group, sizes), strict=True):
+                out[j] = wd
+        wheels = out[live[0]].wheels
+        nan = np.full((len(batch.edges_m) - 1, len(wheels)), np.nan)
+        for j, n in enumerate(sizes):       # a vehicle that passed fewer than two samples
+            if n < 2:
+                out[j] = WheelDamage(wheels, nan, nan, nan, nan[:, 0], {})
+        return out
+
+    def _predict(self, cond):
         if "torch" in sys.modules:
             with _torch_threads(self.torch_threads):
-                pred = self.model.predict(cond)
-        else:
-            pred = self.model.predict(cond)
+                return self.model.predict(cond)
+        return self.model.predict(cond)
+
+    def _evaluate_group(self, batch, live, sizes) -> list:
+        """The WheelDamage of the vehicles ``live`` (positions in the batch, each with at
+        least two samples), from one predict call."""
+        m = len(batch.edges_m) - 1
+        pred = self._predict(batch.conditions_of(live))
         tg_cols = [c for c in pred.columns if c.startswith("tgamma_") and not c.endswith("_std")]
         wheels = tuple(c.removeprefix("tgamma_") for c in tg_cols)
+        results = {}
         std_cols = [f"{c}_std" for c in tg_cols]
         tg_all = pred[tg_cols].to_numpy(float)
         std_all = (pred[std_cols].to_numpy(float) if all(c in pred for c in std_cols)
@@ -226,31 +272,66 @@ class SurrogateDamageModel:
                    else np.zeros(len(pred), bool))
         feat_all = (pred["out_of_domain_feature"].to_numpy(object)
                     if "out_of_domain_feature" in pred else np.full(len(pred), "", object))
+        del pred
         off = self._offsets(len(wheels))
-        out, start = [], 0
-        for j, n in enumerate(sizes):
-            sl = slice(start, start + n)
-            start += n
-            i0, i1 = (int(i) for i in batch.covered[j])
-            if n < 2:
-                nan = np.full((len(batch.edges_m) - 1, len(wheels)), np.nan)
-                out.append(WheelDamage(wheels, nan, nan, nan, nan[:, 0], {}))
-                continue
-            tg = tg_all[sl]
-            idx = rcf_damage(tg, batch.rail_grade)
-            ood = ood_all[sl]
-            stack = np.stack([tg, idx, std_all[sl],
-                              np.broadcast_to(ood[:, None], tg.shape).astype(float)], axis=2)
+        idx_all = rcf_damage(tg_all, batch.rail_grade)
+        starts = np.cumsum([0] + [sizes[j] for j in live])
+        # vehicles covering the same samples share one segment-mean call (wheels side by side)
+        by_range = {}
+        for n, j in enumerate(live):
+            by_range.setdefault(tuple(int(i) for i in batch.covered[j]), []).append(n)
+        k = len(wheels)
+        for (i0, i1), ns in by_range.items():
+            rows = np.concatenate([np.arange(starts[n], starts[n + 1]) for n in ns])
+            shape = (len(ns), i1 - i0, k)
+
+            def side_by_side(a, shape=shape):
+                return a.reshape(shape).transpose(1, 0, 2).reshape(shape[1], -1)
+
+            ood = ood_all[rows]
+            stack = np.stack([side_by_side(tg_all[rows]), side_by_side(idx_all[rows]),
+                              side_by_side(std_all[rows]),
+                              side_by_side(np.broadcast_to(ood[:, None], (rows.size, k))
+                                           .astype(float))], axis=2)
             means = segment_means_by_wheel(batch.samples_m[i0:i1], stack, batch.edges_m,
-                                           wheel_offsets_m=off)
-            feats = feat_all[sl][ood]
-            counts = {str(k): int(v) for k, v in zip(*np.unique(feats, return_counts=True),
-                                                      strict=True)} if feats.size else {}
-            out.append(WheelDamage(wheels=wheels, index=means[..., 1], tgamma_n=means[..., 0],
-                                   tgamma_std_n=means[..., 2],
-                                   out_of_domain_share=means[..., 3].mean(axis=1),
-                                   out_of_domain_features=counts))
-        return out
+                                           wheel_offsets_m=np.tile(off, len(ns)))
+            means = means.reshape(m, len(ns), k, 4)
+            for q, n in enumerate(ns):
+                r = rows[q * (i1 - i0):(q + 1) * (i1 - i0)]
+                feats = feat_all[r][ood_all[r]]
+                counts = ({str(a): int(c) for a, c in zip(*np.unique(feats, return_counts=True),
+                                                          strict=True)} if feats.size else {})
+                mv = means[:, q]
+                results[live[n]] = WheelDamage(
+                    wheels=wheels, index=mv[..., 1], tgamma_n=mv[..., 0],
+                    tgamma_std_n=mv[..., 2], out_of_domain_share=mv[..., 3].mean(axis=1),
+                    out_of_domain_features=counts)
+        return [results[j] for j in live]
+
+
+def wheelset_offsets_m(vehicle=None) -> np.ndarray:
+    """Offsets of a vehicle's wheelsets ahead of its centre [m], leading first: its
+    multibody model's ``x[n_frames:]`` (:func:`physics.vehicle.vehicle_model`; None: the
+    locomotive)."""
+    from physics.vehicle import vehicle_model
+
+    model = vehicle_model(vehicle)
+    return np.asarray(model.x[model.n_frames:], dtype=float)
+
+
+def _groups(items, sizes, max_rows):
+    """Consecutive groups of ``items`` whose ``sizes`` sum to at most ``max_rows`` (a larger
+    one alone)."""
+    groups, cur, total = [], [], 0
+    for j, n in zip(items, sizes, strict=True):
+        if cur and total + n > max_rows:
+            groups.append(cur)
+            cur, total = [], 0
+        cur.append(j)
+        total += n
+    if cur:
+        groups.append(cur)
+    return groups
 
 
 class LocomotiveFractionDamageModel:
