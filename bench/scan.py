@@ -1,7 +1,9 @@
 """Benchmark: the route scan of a long synthetic route, time per stage and peak memory.
 
-Run: ``python bench/scan.py`` (1,000 km, the shipped 164-vehicle train and surrogate, 40 m
-segments, both rails; prints figures, asserts nothing). Target (DESIGN.md): under 60 s wall
+Run: ``python bench/scan.py`` (1,000 km, the shipped 164-vehicle train and surrogates, 40 m
+segments, both rails; prints figures, asserts nothing). ``--wagon-model auto`` (default, as
+``railtwin scan``: the wagons' shipped surrogate ``models/tgamma_wagon_ore_92t`` when present)
+or ``fraction`` (the paper's 90 % rule). Target (DESIGN.md): under 60 s wall
 and 4 GiB on 2 cores. The route is made here (``--km``, ``--seed``) by the recipe of the
 120 km demonstration route (``data/routes/README.md``): tangents of 0.6 to 3.5 km, curves of
 radius log-uniform in 400 to 3000 m with 40 to 140 m spirals, cant 70 % of the equilibrium
@@ -9,8 +11,10 @@ cant at 60 km/h, curve speed limits from 75 mm cant deficiency, grades of -0.8 t
 joined by 300 m vertical curves, and a 40 km/h restriction every 50 km.
 
 Stages: ``lts`` (the whole-train run), ``conditions`` (the LTS records on the segment grid),
-``surrogate`` (the locomotives' Tγ), ``damage`` (wagon model, accounting, grinding plan),
-``output`` (the files). Peak memory: the process's maximum resident set size.
+``surrogate`` (the locomotives' and the wagons' Tγ: ``wagons`` the latter, 160 wagons x 25,000
+segments = 4 million conditions per 1,000 km), ``damage`` (the paper's wagon rule,
+accounting, grinding plan), ``output`` (the files). Peak memory: the process's maximum
+resident set size.
 """
 
 from __future__ import annotations
@@ -89,9 +93,11 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--samples-per-segment", type=int, default=1)
     ap.add_argument("--out", default=None, help="keep the outputs in this folder")
+    ap.add_argument("--wagon-model", choices=["auto", "fraction"], default="auto")
     args = ap.parse_args()
 
     import surrogate
+    from surrogate.model import default_model_path
     from surrogate.scan import ScanSettings, scan_route, write_outputs
 
     print(f"python {platform.python_version()}, numpy {np.__version__}, {os.cpu_count()} CPUs "
@@ -100,12 +106,20 @@ def main():
     route = synthetic_route(args.km, args.seed)
     train = load_train(DATA_DIR / "trains" / "ahmad2023_4l160w.toml")
     model = surrogate.load_model()
+    wagons = {}
+    for name in {v.name for v in train.vehicles if v.kind == "wagon"}:
+        path = default_model_path(name)
+        if args.wagon_model == "auto" and path.with_suffix(".pt").is_file():
+            wagons[name] = surrogate.load_model(path)
     t_setup = time.perf_counter() - t0
     print(f"route {route.name}: {route.end_m / 1e3:.0f} km, {len(route.chainage_m)} rows; "
           f"train {train.n_vehicles} vehicles; setup (route, train, model) {t_setup:.1f} s")
-    settings = ScanSettings(samples_per_segment=args.samples_per_segment)
+    settings = ScanSettings(samples_per_segment=args.samples_per_segment,
+                            vehicle_models={"locomotive": "surrogate",
+                                            "wagon": "auto" if args.wagon_model == "auto"
+                                            else "locomotive_fraction"})
     t0 = time.perf_counter()
-    result = scan_route(route, train, model, settings)
+    result = scan_route(route, train, model, settings, vehicle_surrogates=wagons)
     t_engine = time.perf_counter() - t0
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_scan_"))
     out.mkdir(parents=True, exist_ok=True)
@@ -116,13 +130,16 @@ def main():
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     n_seg = result.summary["segments"]
     sim_s = result.summary["lts"]["simulated_time_s"]
+    n_wagons = sum(v.kind == "wagon" for v in train.vehicles)
     print(f"{n_seg} segments x 2 rails, {n_seg * train.n_vehicles / 1e6:.1f} M vehicle-segment "
           f"passes, {len(train.locomotive_index) * n_seg * args.samples_per_segment:,} "
-          "locomotive surrogate rows")
+          "locomotive surrogate rows, "
+          + (f"{n_wagons * n_seg * args.samples_per_segment:,} wagon surrogate rows "
+             f"({', '.join(wagons)})" if wagons else "wagons by the paper's 90 % rule"))
     print(f"  LTS         {tm['lts_s']:7.1f} s  ({sim_s:.0f} s simulated, "
           f"{sim_s / tm['lts_s']:.0f}x real time)")
     print(f"  conditions  {tm['conditions_s']:7.1f} s")
-    print(f"  surrogate   {tm['surrogate_s']:7.1f} s")
+    print(f"  surrogate   {tm['surrogate_s']:7.1f} s  (wagons {tm['surrogate_wagons_s']:.1f} s)")
     print(f"  damage      {tm['damage_s']:7.1f} s")
     print(f"  output      {t_out:7.1f} s")
     print(f"  total       {t_engine + t_out:7.1f} s wall (target 60 s); peak memory "
