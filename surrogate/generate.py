@@ -143,16 +143,31 @@ def physics_fingerprint_of(version, *, vehicle=None) -> dict | None:
     return physics_fingerprint(spec.physics_vehicle)
 
 
-def git_commit() -> str | None:
-    """The repository's HEAD commit (None outside a git checkout); informative only."""
-    head = _ROOT / ".git" / "HEAD"
+def git_commit(root=None) -> str | None:
+    """The HEAD commit of the checkout at ``root`` (default this repository's; None outside a
+    git checkout); informative only.
+
+    In a linked worktree ``.git`` is a file naming the worktree's git folder (``gitdir:``),
+    whose HEAD is the worktree's; its refs are in the common folder (``commondir``).
+    """
+    root = _ROOT if root is None else Path(root)
+    git = root / ".git"
     try:
-        ref = head.read_text().strip()
+        if git.is_file():
+            text = git.read_text().strip()
+            if not text.startswith("gitdir: "):
+                return None
+            git = (root / text[8:]).resolve()
+        common = git
+        if (git / "commondir").is_file():
+            common = (git / (git / "commondir").read_text().strip()).resolve()
+        ref = (git / "HEAD").read_text().strip()
         if ref.startswith("ref: "):
-            ref_path = _ROOT / ".git" / ref[5:]
-            if ref_path.is_file():
-                return ref_path.read_text().strip()
-            packed = (_ROOT / ".git" / "packed-refs").read_text().splitlines()
+            for folder in (git, common):
+                ref_path = folder / ref[5:]
+                if ref_path.is_file():
+                    return ref_path.read_text().strip()
+            packed = (common / "packed-refs").read_text().splitlines()
             for line in packed:
                 if line.endswith(ref[5:]):
                     return line.split()[0]

@@ -164,3 +164,29 @@ def test_physics_version_is_declared_version_plus_fingerprint(tmp_path):
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == version
+
+
+def test_git_commit_of_a_checkout_and_of_a_linked_worktree(tmp_path):
+    from surrogate.generate import git_commit
+
+    sha, other = "a" * 40, "b" * 40
+    main = tmp_path / "main"
+    (main / ".git" / "refs" / "heads").mkdir(parents=True)
+    (main / ".git" / "HEAD").write_text("ref: refs/heads/main\n")
+    (main / ".git" / "refs" / "heads" / "main").write_text(sha + "\n")
+    assert git_commit(main) == sha
+    # a linked worktree: .git is a file naming its git folder, refs live in the common one
+    wt_git = main / ".git" / "worktrees" / "wt"
+    wt_git.mkdir(parents=True)
+    (wt_git / "HEAD").write_text("ref: refs/heads/wt\n")
+    (wt_git / "commondir").write_text("../..\n")
+    (main / ".git" / "packed-refs").write_text(f"# pack-refs\n{other} refs/heads/wt\n")
+    wt = tmp_path / "wt"
+    wt.mkdir()
+    (wt / ".git").write_text(f"gitdir: {wt_git}\n")
+    assert git_commit(wt) == other
+    (main / ".git" / "refs" / "heads" / "wt").write_text(sha + "\n")
+    assert git_commit(wt) == sha
+    (wt_git / "HEAD").write_text(other + "\n")      # detached HEAD
+    assert git_commit(wt) == other
+    assert git_commit(tmp_path / "none") is None
