@@ -129,16 +129,17 @@ def _print_scan(summary, out) -> None:
     print(f"scan: {summary['route']['length_km']:.1f} km, {summary['segments']} segments x 2 "
           f"rails -> {out}")
     if wm.get("name") == "surrogate":
-        print(f"  wagons: their own surrogate ({wm.get('vehicle')}, "
-              f"{(wm.get('file') or {}).get('path', wm.get('path'))})")
+        print(f"  wagons: their own surrogate ({wm.get('vehicle')}, {wm.get('path')}"
+              + (", STALE: trained on another physics" if wm.get("stale") else "") + ")")
     elif wm.get("name") == "locomotive_fraction":
         print(f"  wagons: {wm['fraction']:g} x vehicle {wm['reference_vehicle']}'s damage per "
               "axle pass (the paper's rule)")
     for rail, v in tot.items():
         c = v["severity_counts"]
         print(f"  {rail:5s} rail: peak {v['peak_rcf_per_100mgt'] * 1e6:.2f}e-6 per 100 MGT at "
-              f"{v['peak_start_m']:.0f} m; segments heavy {c['heavy']}, severe {c['severe']}; "
-              f"locomotives' share {100 * v['mean_locomotive_share']:.0f} %")
+              f"{v['peak_start_m']:.0f} m; segments heavy {c['heavy']}, severe {c['severe']}"
+              + (f"; locomotives' share of the RCF {100 * v['locomotive_share_of_rcf']:.0f} %"
+                 if v.get("locomotive_share_of_rcf") is not None else ""))
     print(f"  first heavy RCF after {min(heavy):.1f} MGT" if heavy
           else "  no segment reaches heavy RCF")
     print(f"  grinding plan: {g['sites']} site(s), {g['length_m'] / 1e3:.2f} km within "

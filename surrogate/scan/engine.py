@@ -759,6 +759,10 @@ def _summary(route, train, model, settings, scen, sim, driver, before, after, fr
         if f.empty:
             continue
         i = f["rcf_per_100mgt"].idxmax()
+        grows = f["damage_per_pass"] > 0
+        rcf = {k: float(f.loc[grows, c].sum()) for k, c in (
+            ("total", "damage_per_pass"), ("locomotives", "damage_per_pass_locomotives"),
+            ("wagons", "damage_per_pass_wagons"))}
         per_rail[rail] = {
             "segments": int(len(f)),
             "severity_counts": {s: int((f["severity"] == s).sum()) for s in SEVERITY_LEVELS},
@@ -768,6 +772,10 @@ def _summary(route, train, model, settings, scen, sim, driver, before, after, fr
             "mean_damage_per_mgt": float(f["damage_per_mgt"].mean()),
             "mean_tgamma_n": float(f["tgamma_n"].mean()),
             "mean_locomotive_share": float(f["locomotive_share"].mean()),
+            "route_damage_per_pass": float(f["damage_per_pass"].sum()),
+            "route_rcf_damage_per_pass": rcf,
+            "locomotive_share_of_rcf": (rcf["locomotives"] / rcf["total"] if rcf["total"] > 0
+                                        else None),
         }
     ood_mask = frame["out_of_domain_share"] > 0
     meta = getattr(model, "metadata_", {}) or {}
@@ -809,6 +817,14 @@ def _summary(route, train, model, settings, scen, sim, driver, before, after, fr
             "damage_per_pass": "Miner damage of one train pass on the rail segment: sum over "
                                "every wheel of every vehicle of its RCF index per wheel pass",
             "rcf_per_100mgt": "100 x damage_per_mgt x visible_crack_index",
+            "route_damage_per_pass": "totals: the sum of damage_per_pass over the rail's "
+                                     "segments (crack growth +, wear -)",
+            "route_rcf_damage_per_pass": "totals: the sum over the segments where a pass "
+                                         "grows cracks (damage_per_pass > 0), and the "
+                                         "locomotives' and wagons' parts of it",
+            "locomotive_share_of_rcf": "totals: the locomotives' part of "
+                                       "route_rcf_damage_per_pass (mean_locomotive_share: the "
+                                       "mean over segments of locomotive_share)",
             "mgt_to_level": "max(0, Miner level - initial_damage) / damage_per_mgt; Miner "
                             "levels 0.5, 1 and 3 mm / visible_crack_depth_mm",
             "wheels_per_rail": totals["n_wheels_per_rail"],

@@ -105,6 +105,9 @@ def plot_rcf_along_route(result: ScanResult, path) -> None:
         handles.insert(2, plt.Line2D([], [], color="black", lw=4,
                                      label=f"grinding site ({len(plan)}; heavy within "
                                            f"{summ['grinding']['horizon_mgt']:g} MGT)"))
+    else:
+        handles.insert(2, Patch(color="none", label="no grinding site (none heavy within "
+                                                    f"{summ['grinding']['horizon_mgt']:g} MGT)"))
     if cut:
         handles.append(Patch(color="none", label=f"(wear below {bottom:.2g} drawn at the "
                                                   "axis)"))
@@ -123,7 +126,8 @@ def plot_rcf_along_route(result: ScanResult, path) -> None:
     direction = "" if route["direction"] == "forward" else ", run in reverse"
     ax.set_title(f"{Path(str(route.get('file', route['name']))).name}: RCF damage per "
                  f"100 MGT of the {summ['train']['name']} train "
-                 f"({summ['train']['vehicles']} vehicles){direction}", fontsize=10.5)
+                 f"({summ['train']['vehicles']} vehicles){direction}\n"
+                 f"{_wagon_model_words(summ.get('wagon_model'))}", fontsize=10.5)
     ax.grid(axis="x", color="white", lw=0.6)
     one = seg[seg["rail"] == "left"].sort_values("start_m")
     if not one.empty:
@@ -143,6 +147,20 @@ def plot_rcf_along_route(result: ScanResult, path) -> None:
     axk.set_xlim(route["start_m"] / 1e3, route["end_m"] / 1e3)
     fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
+
+
+def _wagon_model_words(wagon_model) -> str:
+    """How the wagons' damage was obtained, for the plot's title (summary's ``wagon_model``)."""
+    wm = wagon_model or {}
+    if wm.get("name") == "surrogate":
+        stale = ", trained on another physics" if wm.get("stale") else ""
+        return f"wagons: their own surrogate ({wm.get('vehicle')}{stale})"
+    if wm.get("name") == "locomotive_fraction":
+        ref = wm.get("reference_vehicle", 1)
+        ref = "the lead locomotive's" if ref == 1 else f"vehicle {ref}'s"
+        return (f"wagons: {wm.get('fraction', 0.9):g} x {ref} damage per axle pass (the "
+                "paper's rule, not modelled)")
+    return "wagons: " + str(wm.get("name", "none in the train"))
 
 
 def write_outputs(result: ScanResult, out_dir) -> dict:

@@ -112,8 +112,8 @@ def _scan_one(route_path, train_path, model_path, settings, initial_damage=None,
 
 def _with_model_info(result, info, vehicle_info=None):
     """Add the model files' versions (read once, in the parent process) to the summary: the
-    locomotives' surrogate under ``model``, each vehicle type's own under its
-    ``vehicle_models`` entry (and ``wagon_model``) as ``file``."""
+    locomotives' surrogate under ``model``, each vehicle type's own into its
+    ``vehicle_models`` entry (and ``wagon_model``): path, versions, ``stale``."""
     if info is None and not vehicle_info:
         return result
     summary = dict(result.summary)
@@ -123,10 +123,10 @@ def _with_model_info(result, info, vehicle_info=None):
     models = dict(summary.get("vehicle_models") or {})
     for name, vinfo in (vehicle_info or {}).items():
         if name in models and models[name].get("name") == "surrogate":
-            models[name] = dict(models[name], file=vinfo)
+            models[name] = dict(models[name], **vinfo)
             if summary.get("wagon_model") is not None and summary["wagon_model"].get(
                     "vehicle") == vinfo["vehicle"]:
-                summary["wagon_model"] = dict(summary["wagon_model"], file=vinfo)
+                summary["wagon_model"] = dict(summary["wagon_model"], **vinfo)
     summary["vehicle_models"] = models
     return dataclasses.replace(result, summary=summary)
 

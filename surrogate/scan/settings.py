@@ -38,8 +38,9 @@ SEGMENT_COLUMN_DOCS = {
     "start_m": "segment start, route-file chainage [m]",
     "end_m": "segment end [m]",
     "rail": "left or right, facing increasing chainage of the route file",
-    "tgamma_n": "mean Tγ per wheel pass over the rail's wheels that have a Tγ (the "
-                "locomotives' with the default wagon model) [N]",
+    "tgamma_n": "mean Tγ per wheel pass over the rail's wheels that have a Tγ (every "
+                "vehicle's with wagon surrogates, the locomotives' alone with the paper's "
+                "wagon rule) [N]",
     "rcf_damage": "mean RCF index per wheel pass over every wheel of the train on the rail [-]",
     "mgt_to_light": "traffic until the crack reaches 0.5 mm, from initial_damage [MGT]",
     "mgt_to_medium": "traffic until 1 mm [MGT]",
@@ -67,8 +68,8 @@ SEGMENT_COLUMN_DOCS = {
     "date_light": "date the crack reaches 0.5 mm with the given traffic",
     "date_medium": "date it reaches 1 mm",
     "date_heavy": "date it reaches 3 mm",
-    "out_of_domain_share": "share of the locomotives' samples outside the surrogate's "
-                           "training domain [-]",
+    "out_of_domain_share": "mean share of the samples outside its surrogate's training "
+                           "domain, over the vehicles with a surrogate [-]",
 }
 #: Columns of ``grinding_plan.csv``.
 PLAN_COLUMNS = ("site", "rail", "start_m", "end_m", "length_m", "due_mgt", "due_date",

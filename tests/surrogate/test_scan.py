@@ -22,6 +22,7 @@ from physics.params import DATA_DIR
 from physics.track import route_from_arrays
 from surrogate import scan as scan_mod
 from surrogate.cli import main
+from surrogate.model import default_model_path
 from surrogate.scan import (
     PLAN_COLUMNS,
     SEGMENT_COLUMNS,
@@ -539,7 +540,13 @@ def test_cli_scan_writes_every_output(cli_run, capsys):
     assert_allclose(pq["damage_per_mgt"], seg["damage_per_mgt"], rtol=1e-5)
     s = json.loads((out / "summary.json").read_text())
     assert s["format"] == scan_mod.SCAN_FORMAT
-    assert s["wagon_model"]["name"] == "locomotive_fraction"
+    # the wagons take their shipped surrogate (models/tgamma_wagon_ore_92t), named by path
+    wm = s["wagon_model"]
+    assert wm["name"] == "surrogate" and wm["vehicle"] == "wagon_ore_92t"
+    assert wm["path"] == str(default_model_path("wagon_ore_92t")) and wm["stale"] in (True, False)
+    for v in s["totals"].values():      # route-wide crack growth = locomotives' + wagons'
+        rcf = v["route_rcf_damage_per_pass"]
+        assert_allclose(rcf["total"], rcf["locomotives"] + rcf["wagons"], rtol=1e-9)
     assert s["model"]["physics_version"] and s["physics_version"]
     assert s["model"]["stale"] in (True, False)
     assert s["train"]["vehicles"] == 164 and s["route"]["file"] == str(route)

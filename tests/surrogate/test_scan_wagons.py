@@ -21,6 +21,7 @@ from surrogate.cli import main
 from surrogate.doe import sobol_plan, surrogate_vehicle
 from surrogate.model import TgammaEnsemble
 from surrogate.scan import ScanSettings, SurrogateDamageModel, scan_route
+from surrogate.scan.report import _wagon_model_words
 from surrogate.scan.vehicles import wheelset_offsets_m
 from tests.surrogate.analytic import analytic_wagon_tgamma
 from tests.surrogate.test_scan import (
@@ -58,6 +59,16 @@ def test_auto_takes_the_wagon_surrogate_when_given(short_train):
     assert_allclose(seg["damage_per_pass_locomotives"], 24 * dl, rtol=1e-9)
     wm = res.summary["wagon_model"]
     assert wm["name"] == "surrogate" and wm["vehicle"] == WAGON
+    # route-wide: the crack growth of every segment, split 24 locomotive : 64 wagon wheels
+    # per rail
+    n_seg = len(seg) // 2
+    for v in res.summary["totals"].values():
+        rcf = v["route_rcf_damage_per_pass"]
+        assert_allclose(rcf["locomotives"], n_seg * 24 * dl, rtol=1e-9)
+        assert_allclose(rcf["wagons"], n_seg * 64 * dw, rtol=1e-9)
+        assert_allclose(v["locomotive_share_of_rcf"], 24 * dl / (24 * dl + 64 * dw), rtol=1e-9)
+        assert_allclose(v["route_damage_per_pass"], rcf["total"], rtol=1e-9)
+    assert _wagon_model_words(wm) == f"wagons: their own surrogate ({WAGON})"
     # the wagon's wheelsets from its multibody model: bogie centres +-3.5 m, axles +-0.9145 m
     model = vehicle_model(WAGON)
     assert_allclose(wm["wheelset_offsets_m"], model.x[model.n_frames:])
@@ -67,6 +78,7 @@ def test_auto_takes_the_wagon_surrogate_when_given(short_train):
     # without a wagon surrogate "auto" is the paper's rule; "surrogate" then is an error
     rule = scan_route(_route(), short_train, loco, ScanSettings())
     assert rule.summary["wagon_model"]["name"] == "locomotive_fraction"
+    assert "the paper's rule" in _wagon_model_words(rule.summary["wagon_model"])
     with pytest.raises(InputError) as err:
         scan_route(_route(), short_train, loco,
                    ScanSettings(vehicle_models={"locomotive": "surrogate",
@@ -157,9 +169,10 @@ def test_cli_wagon_model_options(tmp_path, tiny_wagon_model, capsys):
     printed = capsys.readouterr().out
     s = json.loads((tmp_path / "a" / "summary.json").read_text())
     assert s["wagon_model"]["name"] == "surrogate" and s["wagon_model"]["vehicle"] == WAGON
-    assert s["wagon_model"]["file"]["path"] == str(tiny_wagon_model)
-    assert s["wagon_model"]["file"]["stale"] is True      # not trained on the wagon physics
-    assert "their own surrogate" in printed
+    assert s["wagon_model"]["path"] == str(tiny_wagon_model)
+    assert s["wagon_model"]["stale"] is True      # not trained on the wagon physics
+    assert s["vehicle_models"][WAGON]["path"] == str(tiny_wagon_model)
+    assert "their own surrogate" in printed and "STALE" in printed
     assert main([*base, "--out", str(tmp_path / "b"), "--wagon-surrogate",
                  str(tiny_wagon_model), "--wagon-model", "fraction"]) == 0
     s = json.loads((tmp_path / "b" / "summary.json").read_text())
