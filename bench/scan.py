@@ -13,8 +13,9 @@ joined by 300 m vertical curves, and a 40 km/h restriction every 50 km.
 Stages: ``lts`` (the whole-train run), ``conditions`` (the LTS records on the segment grid),
 ``surrogate`` (the locomotives' and the wagons' Tγ: ``wagons`` the latter, 160 wagons x 25,000
 segments = 4 million conditions per 1,000 km), ``damage`` (the paper's wagon rule,
-accounting, grinding plan), ``output`` (the files). Peak memory: the process's maximum
-resident set size.
+accounting, grinding plan), ``output`` (the files). CPU: the process's CPU time over the
+scan and output (on a shared machine the wall time follows the load). Peak memory: the
+process's maximum resident set size.
 """
 
 from __future__ import annotations
@@ -119,6 +120,7 @@ def main():
                                             "wagon": "auto" if args.wagon_model == "auto"
                                             else "locomotive_fraction"})
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     result = scan_route(route, train, model, settings, vehicle_surrogates=wagons)
     t_engine = time.perf_counter() - t0
     out = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="bench_scan_"))
@@ -126,6 +128,7 @@ def main():
     t0 = time.perf_counter()
     write_outputs(result, out)
     t_out = time.perf_counter() - t0
+    cpu = time.process_time() - cpu0
     tm = result.summary["timings_s"]
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     n_seg = result.summary["segments"]
@@ -142,7 +145,8 @@ def main():
     print(f"  surrogate   {tm['surrogate_s']:7.1f} s  (wagons {tm['surrogate_wagons_s']:.1f} s)")
     print(f"  damage      {tm['damage_s']:7.1f} s")
     print(f"  output      {t_out:7.1f} s")
-    print(f"  total       {t_engine + t_out:7.1f} s wall (target 60 s); peak memory "
+    print(f"  total       {t_engine + t_out:7.1f} s wall (target 60 s), {cpu:.1f} s CPU "
+          f"(this process's threads; near the wall time on an idle machine); peak memory "
           f"{peak_mib:.0f} MiB (target 4096 MiB)")
     print(f"  load average after {' '.join(open('/proc/loadavg').read().split()[:3])}; "
           f"outputs in {out}")

@@ -815,27 +815,35 @@ def segment_means_by_wheel(chainage_m, values, edges_m, *, wheel_offsets_m=None)
     if off.shape != (k,):
         raise InputError(f"needs {k} offsets (one per wheel), got {off.size}",
                          field="wheel_offsets_m")
-    cum = _cumulative_integral(x, v)
-    # each wheel's segment, in the reference point's chainage, clipped to the samples
-    lo = np.clip(e[:-1, None] - off[None, :], x[0], x[-1])      # (m, k)
-    hi = np.clip(e[1:, None] - off[None, :], x[0], x[-1])
-    integral = _integral_at_columns(x, v, cum, hi) - _integral_at_columns(x, v, cum, lo)
-    length = hi - lo
-    tail = (1,) * (v.ndim - 2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = integral / length.reshape(length.shape + tail)
-    return np.where((length > 0).reshape(length.shape + tail), mean, np.nan)
+    m = e.size - 1
+    out = np.empty((m,) + v.shape[1:])
+    tail = (1,) * (v.ndim - 1)
+    # the wheels at one offset share their segments; blocks of segments bound the
+    # temporaries (a whole train's wheels side by side are a large array)
+    for o in np.unique(off):
+        cols = np.flatnonzero(off == o)
+        cols = slice(None) if cols.size == k else cols
+        # the edges in the reference point's chainage, clipped to the samples; a segment's
+        # integral is the difference of the integrals from x[0] to its two edges
+        t = np.clip(e - o, x[0], x[-1])
+        length = np.diff(t)
+        row = np.clip(np.searchsorted(x, t, side="right") - 1, 0, x.size - 2)
+        width = int(np.prod(v[:1, cols].shape))
+        block = max(16, _BLOCK_VALUES // max(width, 1))
+        for a in range(0, m, block):
+            b = min(a + block, m)
+            r0, r1 = int(row[a]), int(row[b]) + 2
+            xs, vs = x[r0:r1], v[r0:r1, cols]
+            at_edges = _integral_at(xs, vs, _cumulative_integral(xs, vs), t[a:b + 1])
+            with np.errstate(invalid="ignore", divide="ignore"):
+                mean = np.diff(at_edges, axis=0) / length[a:b].reshape((-1,) + tail)
+            out[a:b, cols] = np.where((length[a:b] > 0).reshape((-1,) + tail), mean, np.nan)
+    return out
 
 
-def _integral_at_columns(x, v, cum, t):
-    """Integral of column k's interpolant from x[0] to t[:, k], t of shape (m, k)."""
-    i = np.clip(np.searchsorted(x, t, side="right") - 1, 0, x.size - 2)
-    cols = np.arange(v.shape[1])[None, :]
-    tail = (1,) * (v.ndim - 2)
-    h = (x[i + 1] - x[i]).reshape(i.shape + tail)
-    s = (t - x[i]).reshape(i.shape + tail)
-    v0, v1 = v[i, cols], v[i + 1, cols]
-    return cum[i, cols] + v0 * s + 0.5 * (v1 - v0) / h * s**2
+#: Values per block of :func:`segment_means_by_wheel` (0.5 MB of float64 per temporary:
+#: measured on the 1,000 km bench, 8 MB-sized temporaries made it 10x slower).
+_BLOCK_VALUES = 1 << 16
 
 
 def rcf_per_segment(wheel_chainage, tgamma_n, *, rail_grade="premium", segment_m=40.0,

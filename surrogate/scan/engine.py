@@ -330,13 +330,15 @@ def _lts_run(scenario: Scenario, record_interval_s, on_progress, progress_share)
     """Run the LTS; return recorded times, positions, speeds, FLong and notches."""
     sim = LongitudinalSimulator(scenario)
     n = sim.n
-    cap = 4096
+    total = scenario.end_chainage_m - scenario.start_chainage_m
+    # room for the run at a mean 5 m/s (np.empty only reserves: the pages are touched as the
+    # records are written); doubled if a slower run needs more
+    cap = max(4096, int(total / (5.0 * record_interval_s)))
     t = np.empty(cap)
     x = np.empty((cap, n))
     v = np.empty((cap, n))
     fl = np.empty((cap, n))
     notch = np.empty(cap, dtype=np.int8)
-    total = scenario.end_chainage_m - scenario.start_chainage_m
     head0 = scenario.start_chainage_m
     every = max(total / 200.0, 1.0)
     next_report = 0.0

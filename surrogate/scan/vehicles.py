@@ -172,7 +172,9 @@ class SurrogateDamageModel:
         Torch threads during prediction (restored afterwards).
     max_rows : int
         Conditions per ``predict`` call at most (whole vehicles; bounds the memory of a batch
-        of 160 wagons over a long route).
+        of 160 wagons over a long route). Small arrays are faster here: with 2^15 rows
+        ``bench/scan.py`` (1,000 km, 4 million wagon rows) took 52 s of CPU, with 2^18 65 s,
+        the large temporaries costing page faults.
 
     Notes
     -----
@@ -189,7 +191,7 @@ class SurrogateDamageModel:
     name = "surrogate"
 
     def __init__(self, model, *, wheelset_offsets_m=None, torch_threads: int = 1,
-                 max_rows: int = 1 << 18):
+                 max_rows: int = 1 << 15):
         if not hasattr(model, "predict"):
             raise InputError("a surrogate needs a predict(conditions) method", field="model")
         self.model = model

@@ -286,6 +286,32 @@ def test_segment_means_by_wheel_partial_and_uncovered_segments():
     assert err.value.field == "edges_m"
 
 
+@pytest.mark.parametrize("block_values", [8, 1 << 16])
+def test_segment_means_by_wheel_equal_the_integral_of_each_wheel(monkeypatch, block_values):
+    # many segments in small blocks, wheels at repeated offsets (two vehicles side by side),
+    # irregular samples, segments partly and not covered: each wheel's mean is the exact
+    # integral of its piecewise-linear interpolant (trapezoid on the union of its samples and
+    # the segment's ends) over the covered part, divided by its length
+    monkeypatch.setattr(damage, "_BLOCK_VALUES", block_values)
+    rng = np.random.default_rng(5)
+    c = np.cumsum(rng.uniform(3.0, 17.0, 300))
+    off = np.tile([4.4, 2.6, 2.6, -4.4], 2)
+    v = rng.normal(size=(c.size, off.size, 2))
+    edges = np.arange(-40.0, c[-1] + 60.0, 40.0)
+    m = damage.segment_means_by_wheel(c, v, edges, wheel_offsets_m=off)
+    for j, o in enumerate(off):
+        s = c + o
+        for i, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+            a, b = max(a, s[0]), min(b, s[-1])
+            if b <= a:
+                assert np.isnan(m[i, j]).all()
+                continue
+            pts = np.concatenate([[a], s[(s > a) & (s < b)], [b]])
+            for q in range(2):
+                ref = np.trapezoid(np.interp(pts, s, v[:, j, q]), pts) / (b - a)
+                assert m[i, j, q] == pytest.approx(ref, rel=1e-9, abs=1e-11)
+
+
 def test_rcf_per_segment_importable_from_cosim_and_damage():
     # the 40 m aggregation moved to physics.damage; physics.cosim keeps the names
     from physics import cosim
