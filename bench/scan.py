@@ -146,7 +146,7 @@ def main():
     print(f"  damage      {tm['damage_s']:7.1f} s")
     print(f"  output      {t_out:7.1f} s")
     print(f"  total       {t_engine + t_out:7.1f} s wall (target 60 s), {cpu:.1f} s CPU "
-          f"(this process's threads; near the wall time on an idle machine); peak memory "
+          f"(this process; on a busy machine the wall time is longer); peak memory "
           f"{peak_mib:.0f} MiB (target 4096 MiB)")
     print(f"  load average after {' '.join(open('/proc/loadavg').read().split()[:3])}; "
           f"outputs in {out}")

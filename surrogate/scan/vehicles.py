@@ -10,6 +10,7 @@ does 90 % of a locomotive's damage, Ahmad et al. 2023, section 6). Any object me
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import sys
 from collections.abc import Mapping
@@ -21,6 +22,8 @@ import pandas as pd
 
 from physics.damage import rcf_damage, segment_means_by_wheel
 from physics.errors import InputError
+
+log = logging.getLogger(__name__)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,6 +145,22 @@ class VehicleDamageModel(Protocol):
     def evaluate(self, batch: VehicleBatch) -> list: ...
 
 
+def _not_a_domain_warning(record) -> bool:
+    """False for the per-call out-of-domain warning of :meth:`TgammaEnsemble.predict`."""
+    return "outside the training domain" not in str(record.msg)
+
+
+@contextmanager
+def _quiet_domain_warnings(logger_name):
+    """Drop one logger's out-of-domain warnings for the duration (the scan counts them)."""
+    logger = logging.getLogger(logger_name)
+    logger.addFilter(_not_a_domain_warning)
+    try:
+        yield
+    finally:
+        logger.removeFilter(_not_a_domain_warning)
+
+
 @contextmanager
 def _torch_threads(n):
     import torch
@@ -242,9 +261,19 @@ class SurrogateDamageModel:
         if not live:
             raise InputError("no vehicle passed a sample point", field="samples")
         out = [None] * len(sizes)
-        for group in _groups(live, [sizes[j] for j in live], self.max_rows):
-            for j, wd in zip(group, self._evaluate_group(batch, group, sizes), strict=True):
-                out[j] = wd
+        # the model warns of out-of-domain rows per predict call; one line per batch instead
+        with _quiet_domain_warnings(type(self.model).__module__):
+            for group in _groups(live, [sizes[j] for j in live], self.max_rows):
+                for j, wd in zip(group, self._evaluate_group(batch, group, sizes), strict=True):
+                    out[j] = wd
+        counts = {}
+        for j in live:
+            for f, c in out[j].out_of_domain_features.items():
+                counts[f] = counts.get(f, 0) + c
+        if counts:
+            log.warning("%d of %d conditions of %d vehicle(s) outside the surrogate's training "
+                        "domain (by the first feature outside: %s)", sum(counts.values()),
+                        sum(sizes[j] for j in live), len(live), counts)
         wheels = out[live[0]].wheels
         nan = np.full((len(batch.edges_m) - 1, len(wheels)), np.nan)
         for j, n in enumerate(sizes):       # a vehicle that passed fewer than two samples

@@ -178,3 +178,36 @@ def test_cli_wagon_model_options(tmp_path, tiny_wagon_model, capsys):
     s = json.loads((tmp_path / "b" / "summary.json").read_text())
     assert s["wagon_model"]["name"] == "locomotive_fraction"
     assert "the paper's rule" in capsys.readouterr().out
+
+
+def test_out_of_domain_warned_once_per_vehicle_batch(short_train, caplog):
+    import logging
+
+    model_log = logging.getLogger(__name__)
+
+    class Warns(FakeSurrogate):
+        """Flags every row on a curve and warns per call, as TgammaEnsemble.predict does."""
+
+        def predict(self, conditions):
+            out = super().predict(conditions)
+            model_log.warning("%d of %d conditions outside the training domain (first: row %d,"
+                              " %s)", int(out["out_of_domain"].sum()), len(out), 1, "x")
+            model_log.warning("another warning")
+            return out
+
+    wagon = Warns(constant(45.0), n_wheels=8,
+                  ood=lambda c: c["curvature_1_m"].to_numpy() != 0)
+    wagon.vehicle_ = surrogate_vehicle(WAGON)
+    with caplog.at_level(logging.WARNING):
+        res = scan_route(_route(), short_train, FakeSurrogate(constant(50.0)),
+                         ScanSettings(vehicle_models={
+                             "locomotive": "surrogate",
+                             WAGON: SurrogateDamageModel(wagon, max_rows=100)}))
+    msgs = [r.getMessage() for r in caplog.records]
+    assert not any("outside the training domain (first" in m for m in msgs)
+    assert sum(m == "another warning" for m in msgs) == len(wagon.calls)   # others kept
+    (line,) = [m for m in msgs if "outside the surrogate's training domain" in m]
+    n = sum(len(c) for c in wagon.calls)
+    flagged = sum(int((c["curvature_1_m"] != 0).sum()) for c in wagon.calls)
+    assert line.startswith(f"{flagged} of {n} conditions of 16 vehicle(s)")
+    assert "curvature_1_m" in line and res.summary["out_of_domain"]["segments"] > 0
