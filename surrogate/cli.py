@@ -69,21 +69,41 @@ def _cmd_generate(args) -> int:
     with progress_bar("generate", not args.quiet) as cb:
         report = generate(plan=args.plan, out_dir=args.out, chunk_size=args.chunk_size,
                           n_jobs=args.jobs, scheduler=args.scheduler, n_conditions=args.n,
-                          seed=args.seed, on_progress=cb, replace=args.replace)
+                          seed=args.seed, on_progress=cb, replace=args.replace,
+                          vehicle=args.vehicle)
+    rate = report["conditions_per_s"]
     print(f"generate: {report['n_ok']} conditions ok, {report['n_failed']} failed, "
-          f"in {args.out}" + (" (replaced the set it held)" if report["replaced"] else ""))
+          f"vehicle {report['vehicle']}, in {args.out}"
+          + (" (replaced the set it held)" if report["replaced"] else "")
+          + (f"; {report['n_computed']} computed at {rate:.1f} conditions/s" if rate else ""))
     return 0
 
 
 def _cmd_train(args) -> int:
     from surrogate.train import train
 
+    hidden = _layer_widths(args.hidden)
     with progress_bar("train", not args.quiet) as cb:
         report = train(data=args.data, out=args.out, n_members=args.members, seed=args.seed,
-                       max_epochs=args.epochs, on_progress=cb, baseline=not args.no_baseline)
-    print(f"train: model written to {report['path']}; "
-          f"worst test R2 {report['worst_r2']:.4f}, worst MAE {report['worst_mae_n']:.2f} N")
+                       max_epochs=args.epochs, on_progress=cb, baseline=not args.no_baseline,
+                       hidden=hidden)
+    print(f"train: {report['vehicle']} model written to {report['path']} in "
+          f"{report['training_time_s']:.0f} s; worst test R2 {report['worst_r2']:.4f}, worst "
+          f"MAE {report['worst_mae_n']:.2f} N, premium regime agreement "
+          f"{100 * report['regime_agreement']:.1f} %")
     return 0
+
+
+def _layer_widths(text: str) -> tuple:
+    """``"128,128,128"`` -> (128, 128, 128); bad text is an InputError on ``--hidden``."""
+    try:
+        widths = tuple(int(w) for w in str(text).split(","))
+    except ValueError:
+        widths = ()
+    if not widths or any(w < 1 for w in widths):
+        raise InputError(f"must be comma-separated positive layer widths, got {text!r}",
+                         field="hidden")
+    return widths
 
 
 def _scan_settings(args):
@@ -96,7 +116,13 @@ def _scan_settings(args):
                         end_m=args.end_m, direction=args.direction,
                         friction_coefficient=args.friction, driver=args.driver,
                         traffic_mgt_per_year=args.traffic_mgt_per_year, as_of=args.as_of,
-                        wagon_fraction=args.wagon_fraction, grinding=grinding)
+                        wagon_fraction=args.wagon_fraction, grinding=grinding,
+                        vehicle_models={"locomotive": "surrogate",
+                                        "wagon": _WAGON_MODELS[args.wagon_model]})
+
+
+#: ``--wagon-model`` choices -> ScanSettings.vehicle_models names.
+_WAGON_MODELS = {"auto": "auto", "surrogate": "surrogate", "fraction": "locomotive_fraction"}
 
 
 def _print_scan(summary, out) -> None:
@@ -104,12 +130,21 @@ def _print_scan(summary, out) -> None:
     heavy = [v["min_mgt_to_heavy"] for v in tot.values() if v["min_mgt_to_heavy"] is not None]
     ood = summary["out_of_domain"]
     g = summary["grinding"]
+    wm = summary.get("wagon_model") or {}
     print(f"scan: {summary['route']['length_km']:.1f} km, {summary['segments']} segments x 2 "
           f"rails -> {out}")
+    if wm.get("name") == "surrogate":
+        print(f"  wagons: their own surrogate ({wm.get('vehicle')}, {wm.get('path')}"
+              + (", STALE: trained on another physics" if wm.get("stale") else "") + ")")
+    elif wm.get("name") == "locomotive_fraction":
+        print(f"  wagons: {wm['fraction']:g} x vehicle {wm['reference_vehicle']}'s damage per "
+              "axle pass (the paper's rule)")
     for rail, v in tot.items():
         c = v["severity_counts"]
         print(f"  {rail:5s} rail: peak {v['peak_rcf_per_100mgt'] * 1e6:.2f}e-6 per 100 MGT at "
-              f"{v['peak_start_m']:.0f} m; segments heavy {c['heavy']}, severe {c['severe']}")
+              f"{v['peak_start_m']:.0f} m; segments heavy {c['heavy']}, severe {c['severe']}"
+              + (f"; locomotives' share of the RCF {100 * v['locomotive_share_of_rcf']:.0f} %"
+                 if v.get("locomotive_share_of_rcf") is not None else ""))
     print(f"  first heavy RCF after {min(heavy):.1f} MGT" if heavy
           else "  no segment reaches heavy RCF")
     print(f"  grinding plan: {g['sites']} site(s), {g['length_m'] / 1e3:.2f} km within "
@@ -141,7 +176,7 @@ def _cmd_scan_db(args, settings, out) -> int:
     with open_store(args.db or None) as store, progress_bar("scan", not args.quiet) as cb:
         run = scan_to_dir_with_store(args.routes[0], out, store, train_path=args.train,
                                      model_path=args.model, settings=settings,
-                                     on_progress=cb)
+                                     on_progress=cb, vehicle_model_paths=args.wagon_surrogate)
     _print_scan(run.result.summary, out)
     _print_store_scan(run)
     return 0
@@ -158,7 +193,8 @@ def _cmd_scan(args) -> int:
         with progress_bar("scan", not args.quiet) as cb:
             summary = scan_to_dir(args.routes[0], out, train_path=args.train,
                                   model_path=args.model, settings=settings,
-                                  initial_damage_path=args.initial_damage, on_progress=cb)
+                                  initial_damage_path=args.initial_damage, on_progress=cb,
+                                  vehicle_model_paths=args.wagon_surrogate)
         _print_scan(summary, out)
         return 0
     for name in ("start_m", "end_m", "initial_damage"):
@@ -167,7 +203,7 @@ def _cmd_scan(args) -> int:
     with progress_bar("scan routes", not args.quiet) as cb:
         net = scan_network(args.routes, out, train_path=args.train, model_path=args.model,
                            settings=settings, n_jobs=args.jobs, scheduler=args.scheduler,
-                           on_progress=cb)
+                           on_progress=cb, vehicle_model_paths=args.wagon_surrogate)
     print(f"scan: {len(net['routes'])} routes -> {out} (one folder each)")
     for r in net["routes"]:
         print(f"  {r['folder']}: {r['length_km']:.1f} km, {r['grinding_sites']} grinding "
@@ -522,6 +558,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan", default=None, help="plan CSV/Parquet (default: a new Sobol plan)")
     p.add_argument("--n", type=int, default=5000, help="conditions in a new plan")
     p.add_argument("--seed", type=int, default=0, help="seed of a new plan")
+    p.add_argument("--vehicle", default=None, metavar="NAME",
+                   help="vehicle of physics.tgamma (data/vehicles/NAME_multibody.toml, e.g. "
+                        "wagon_ore_92t; default the locomotive): its outputs, its design "
+                        "space for a new plan (data/doe/design_space.toml), notch 0 for a "
+                        "wagon")
     p.add_argument("--out", required=True, help="output folder of Parquet chunks")
     p.add_argument("--chunk-size", type=int, default=100, help="conditions per chunk")
     p.add_argument("--jobs", type=int, default=-1, help="local processes (-1 = all cores)")
@@ -534,11 +575,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_generate)
 
     p = sub.add_parser("train", help="train the surrogate ensemble on generated data")
-    p.add_argument("--data", required=True, help="folder of generated Parquet chunks")
+    p.add_argument("--data", required=True, help="folder of generated Parquet chunks (its "
+                                                 "vehicle, recorded by generate, is the "
+                                                 "model's)")
     p.add_argument("--out", required=True, help="model path (writes .pt and .json)")
     p.add_argument("--members", type=int, default=5, help="ensemble members")
     p.add_argument("--epochs", type=int, default=400, help="maximum epochs per member")
     p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument("--hidden", default="128,128,128", metavar="W,W,...",
+                   help="widths of the hidden layers (default 128,128,128)")
     p.add_argument("--no-baseline", action="store_true",
                    help="skip the scikit-learn baseline (faster; the sidecar then has none)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -548,7 +593,9 @@ def build_parser() -> argparse.ArgumentParser:
                                     "MGT to heavy RCF, grinding plan",
                        description="Scan one or more routes: the whole train runs each route "
                                    "(LTS), every locomotive gets Tγ per wheel from the "
-                                   "surrogate, wagons per the wagon model; writes "
+                                   "surrogate, every wagon from its own surrogate when one is "
+                                   "shipped (else the paper's 90 % rule; --wagon-model); "
+                                   "writes "
                                    "segments.csv/.parquet, grinding_plan.csv, summary.json and "
                                    "rcf_along_route.png.")
     p.add_argument("routes", nargs="+", metavar="ROUTE.csv", help="route file(s)")
@@ -580,9 +627,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--driver", choices=["speed_limit", "train"], default="speed_limit",
                    help="speed_limit: follow the route's limits (default); train: the train "
                         "file's driver")
+    p.add_argument("--wagon-model", choices=list(_WAGON_MODELS), default="auto",
+                   help="wagons' damage: surrogate = the wagon type's own surrogate "
+                        "(models/tgamma_<type>, or --wagon-surrogate); fraction = the paper's "
+                        "rule, --wagon-fraction x the lead locomotive's; auto (default) = the "
+                        "surrogate when there is one, else the rule")
+    p.add_argument("--wagon-surrogate", action="append", default=None, metavar="PATH",
+                   help="a wagon type's surrogate model (its sidecar names the vehicle; "
+                        "repeatable; default the shipped models/tgamma_<type>)")
     p.add_argument("--wagon-fraction", type=float, default=0.9,
-                   help="wagon damage as a fraction of the lead locomotive's per axle pass "
-                        "(the paper's 0.9)")
+                   help="with the paper's rule: wagon damage as a fraction of the lead "
+                        "locomotive's per axle pass (0.9)")
     p.add_argument("--horizon-mgt", type=float, default=None,
                    help="grinding plan: sites reaching heavy RCF within this traffic [MGT] "
                         "(default 50)")

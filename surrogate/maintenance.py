@@ -260,7 +260,7 @@ def _model_identity(store, model_path, summary):
 
 def scan_with_store(route_path, store: st.Store, *, train_path=None, model_path=None,
                     settings: ScanSettings | None = None, save: bool = True,
-                    on_progress=None) -> StoreScan:
+                    on_progress=None, vehicle_model_paths=None) -> StoreScan:
     """Scan a route file from the store's damage state and save the run (``scan --db``).
 
     Parameters
@@ -281,6 +281,9 @@ def scan_with_store(route_path, store: st.Store, *, train_path=None, model_path=
     save : bool
         Save the scan (:func:`surrogate.store.save_scan`), default True.
     on_progress : callable(done, total), optional
+    vehicle_model_paths : sequence of path, optional
+        Surrogates of vehicle types (:func:`surrogate.scan.scan_file`); default the shipped
+        ``models/tgamma_<type>`` of each wagon type.
 
     Returns
     -------
@@ -310,7 +313,8 @@ def scan_with_store(route_path, store: st.Store, *, train_path=None, model_path=
         _, served = st.load_served_model(store)
         model_path = served["path"]
     first = scan_file(route_path, train_path=train_path, model_path=model_path,
-                      settings=settings, on_progress=on_progress)
+                      settings=settings, on_progress=on_progress,
+                      vehicle_model_paths=vehicle_model_paths)
     route = st.route_name_for(route_path)
     train = first.summary["train"]["name"]
     known = route in set(st.list_routes(store)["name"])

@@ -23,9 +23,12 @@ surrogate core, never the CLI or the app). :func:`scan_route` is a pure function
    wheel from the surrogate at its own conditions (a trailing locomotive has its own coupler
    force), the index d_vw = rcf_damage(Tγ) per wheel pass, and each wheel's distance-weighted
    mean along the segment at its own chainage (:func:`physics.damage.segment_means_by_wheel`,
-   the definition of :func:`physics.damage.rcf_per_segment`); :class:`LocomotiveFractionDamageModel`
-   gives a wagon wheel 0.9 × the reference locomotive's mean index on that rail (the paper's
-   section 6), until a wagon model exists.
+   the definition of :func:`physics.damage.rcf_per_segment`); a wagon type with a surrogate of
+   its own (``vehicle_surrogates``; the file edges load the shipped ``models/tgamma_<type>``)
+   gets the same from it, at each wagon's own speed and FLong with notch 0 and at its own
+   wheelsets' chainage; :class:`LocomotiveFractionDamageModel` gives a wagon wheel 0.9 × the
+   reference locomotive's mean index on that rail (the paper's section 6), the rule for a
+   wagon type without a surrogate or when chosen.
 4. **Accounting** per segment and rail (:func:`physics.damage.rail_damage_accounting`, the
    conventions in :mod:`physics.damage`): damage per train pass Σ_v Σ_w d_vw, per MGT, RCF per
    100 MGT, severity, MGT (and dates, with a traffic) to light, medium and heavy from an
@@ -94,22 +97,43 @@ from surrogate.scan.vehicles import (
 
 log = logging.getLogger(__name__)
 
-def _resolve_models(train: Train, model, settings: ScanSettings) -> list:
-    """One damage model object per vehicle (shared objects for equal specs)."""
+def _resolve_models(train: Train, model, settings: ScanSettings,
+                    vehicle_surrogates=None) -> list:
+    """One damage model object per vehicle (shared objects for equal specs and surrogates).
+
+    ``"surrogate"``: the vehicle type's surrogate (``vehicle_surrogates[type]``; for a
+    locomotive type without one, ``model``); ``"auto"``: that surrogate when there is one,
+    else ``"locomotive_fraction"``.
+    """
+    surrogates = dict(vehicle_surrogates or {})
     made = {}
 
-    def build(spec):
+    def surrogate_for(v):
+        m = surrogates.get(v.name)
+        return model if m is None and v.kind == "locomotive" else m
+
+    def build(spec, v):
         if not isinstance(spec, str):
             return spec
-        if spec not in made:
-            if spec == "surrogate":
-                if model is None:
+        m = surrogate_for(v)
+        if spec == "auto":
+            spec = "surrogate" if m is not None else "locomotive_fraction"
+        if spec == "surrogate":
+            if m is None:
+                if v.kind == "locomotive":
                     raise InputError("the 'surrogate' vehicle model needs a surrogate model",
                                      field="model")
-                made[spec] = SurrogateDamageModel(model, torch_threads=settings.torch_threads)
-            else:
-                made[spec] = LocomotiveFractionDamageModel(settings.wagon_fraction,
-                                                           settings.reference_vehicle)
+                raise InputError(f"no surrogate for vehicle type {v.name!r} ({v.kind}): give "
+                                 f"one (the file edges load models/tgamma_{v.name}) or use "
+                                 "'locomotive_fraction'", field="vehicle_models")
+            _check_surrogate_vehicle(m, v)
+            key = ("surrogate", id(m))
+            if key not in made:
+                made[key] = SurrogateDamageModel(m, torch_threads=settings.torch_threads)
+            return made[key]
+        if spec not in made:
+            made[spec] = LocomotiveFractionDamageModel(settings.wagon_fraction,
+                                                       settings.reference_vehicle)
         return made[spec]
 
     out = []
@@ -119,8 +143,22 @@ def _resolve_models(train: Train, model, settings: ScanSettings) -> list:
             raise InputError(f"no damage model for vehicle type {v.name!r} ({v.kind}); "
                              f"vehicle_models has {sorted(settings.vehicle_models)}",
                              field="vehicle_models")
-        out.append(build(spec))
+        out.append(build(spec, v))
     return out
+
+
+def _check_surrogate_vehicle(model, vehicle_type) -> None:
+    """A surrogate that names its vehicle (``model.vehicle_``) must be of the type's kind, and
+    a wagon's must be of that very type."""
+    v = getattr(model, "vehicle_", None)
+    if v is None:
+        return
+    kind, name = getattr(v, "kind", None), getattr(v, "name", None)
+    if kind != vehicle_type.kind or (kind != "locomotive" and name != vehicle_type.name):
+        raise InputError(f"the surrogate for vehicle type {vehicle_type.name!r} "
+                         f"({vehicle_type.kind}) was trained for {name!r} ({kind})",
+                         field="model" if vehicle_type.kind == "locomotive"
+                         else "vehicle_models")
 
 # ================================================================================ result
 @dataclasses.dataclass(frozen=True)
@@ -292,13 +330,15 @@ def _lts_run(scenario: Scenario, record_interval_s, on_progress, progress_share)
     """Run the LTS; return recorded times, positions, speeds, FLong and notches."""
     sim = LongitudinalSimulator(scenario)
     n = sim.n
-    cap = 4096
+    total = scenario.end_chainage_m - scenario.start_chainage_m
+    # room for the run at a mean 5 m/s (np.empty only reserves: the pages are touched as the
+    # records are written); doubled if a slower run needs more
+    cap = max(4096, int(total / (5.0 * record_interval_s)))
     t = np.empty(cap)
     x = np.empty((cap, n))
     v = np.empty((cap, n))
     fl = np.empty((cap, n))
     notch = np.empty(cap, dtype=np.int8)
-    total = scenario.end_chainage_m - scenario.start_chainage_m
     head0 = scenario.start_chainage_m
     every = max(total / 200.0, 1.0)
     next_report = 0.0
@@ -380,7 +420,8 @@ def _entry_speed(route, start_run, driver, settings):
 
 
 def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | None = None,
-               *, initial_damage=None, on_progress=None) -> ScanResult:
+               *, initial_damage=None, on_progress=None,
+               vehicle_surrogates=None) -> ScanResult:
     """Scan a route: RCF damage per segment and rail from every vehicle of the train.
 
     Parameters
@@ -399,6 +440,10 @@ def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | 
         :func:`initial_damage_on_grid`), e.g. accumulated since the last grinding.
     on_progress : callable(done, total), optional
         Progress (fraction of the work; the LTS is most of it).
+    vehicle_surrogates : mapping of str -> object, optional
+        Surrogates by vehicle type name (e.g. ``{"wagon_ore_92t": load_model(vehicle=
+        "wagon_ore_92t")}``): the ``"surrogate"`` model of that type, and what ``"auto"`` (the
+        wagons' default) uses when given; a wagon type without one gets the paper's rule.
 
     Returns
     -------
@@ -437,7 +482,7 @@ def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | 
     initial = initial_damage_on_grid(      # (m, 2), route-file rails
         initial_damage, edges, source=(getattr(initial_damage, "attrs", {}) or {}).get(
             "file", "initial_damage"))
-    models = _resolve_models(train, model, settings)
+    models = _resolve_models(train, model, settings, vehicle_surrogates)
 
     # ---------------------------------------------------------------- the run's geometry
     reverse = settings.direction == "reverse"
@@ -496,6 +541,8 @@ def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | 
     t0 = time.perf_counter()
     speed, flong, notch, covered = _vehicle_conditions(samples, x_rec, v_rec, fl_rec,
                                                        notch_rec)
+    # a vehicle without traction (a wagon) runs at notch 0 whatever the locomotives' notch
+    notch[np.array([v.kind != "locomotive" for v in train.vehicles])] = 0
     curv_p = np.asarray(run_route.curvature_1_m(samples))
     cant_p = np.asarray(run_route.cant_m(samples))
     if mu is not None:
@@ -509,6 +556,7 @@ def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | 
     # --------------------------------------------------------------- vehicle-damage models
     results = {}
     model_time = {}
+    wagon_surrogate_time = 0.0
     pending = list(range(train.n_vehicles))
     while pending:
         ready = [i for i in pending
@@ -530,7 +578,10 @@ def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | 
                 references=refs)
             t0 = time.perf_counter()
             out = m.evaluate(batch)
-            model_time[m.name] = model_time.get(m.name, 0.0) + time.perf_counter() - t0
+            dt = time.perf_counter() - t0
+            model_time[m.name] = model_time.get(m.name, 0.0) + dt
+            if m.name == "surrogate" and train.vehicles[ids[0]].kind != "locomotive":
+                wagon_surrogate_time += dt
             if len(out) != len(ids):
                 raise InputError(f"model {m.name!r} returned {len(out)} results for "
                                  f"{len(ids)} vehicles", field="vehicle_models")
@@ -539,6 +590,7 @@ def scan_route(route: Route, train: Train, model=None, settings: ScanSettings | 
                 on_progress(0.9 + 0.08 * len(results) / train.n_vehicles, 1.0)
         pending = [i for i in pending if i not in results]
     timings["surrogate_s"] = model_time.get("surrogate", 0.0)
+    timings["surrogate_wagons_s"] = wagon_surrogate_time
     timings["vehicle_models_s"] = dict(model_time)
 
     # ------------------------------------------------------------------------ accounting
@@ -709,6 +761,10 @@ def _summary(route, train, model, settings, scen, sim, driver, before, after, fr
         if f.empty:
             continue
         i = f["rcf_per_100mgt"].idxmax()
+        grows = f["damage_per_pass"] > 0
+        rcf = {k: float(f.loc[grows, c].sum()) for k, c in (
+            ("total", "damage_per_pass"), ("locomotives", "damage_per_pass_locomotives"),
+            ("wagons", "damage_per_pass_wagons"))}
         per_rail[rail] = {
             "segments": int(len(f)),
             "severity_counts": {s: int((f["severity"] == s).sum()) for s in SEVERITY_LEVELS},
@@ -718,6 +774,10 @@ def _summary(route, train, model, settings, scen, sim, driver, before, after, fr
             "mean_damage_per_mgt": float(f["damage_per_mgt"].mean()),
             "mean_tgamma_n": float(f["tgamma_n"].mean()),
             "mean_locomotive_share": float(f["locomotive_share"].mean()),
+            "route_damage_per_pass": float(f["damage_per_pass"].sum()),
+            "route_rcf_damage_per_pass": rcf,
+            "locomotive_share_of_rcf": (rcf["locomotives"] / rcf["total"] if rcf["total"] > 0
+                                        else None),
         }
     ood_mask = frame["out_of_domain_share"] > 0
     meta = getattr(model, "metadata_", {}) or {}
@@ -759,6 +819,14 @@ def _summary(route, train, model, settings, scen, sim, driver, before, after, fr
             "damage_per_pass": "Miner damage of one train pass on the rail segment: sum over "
                                "every wheel of every vehicle of its RCF index per wheel pass",
             "rcf_per_100mgt": "100 x damage_per_mgt x visible_crack_index",
+            "route_damage_per_pass": "totals: the sum of damage_per_pass over the rail's "
+                                     "segments (crack growth +, wear -)",
+            "route_rcf_damage_per_pass": "totals: the sum over the segments where a pass "
+                                         "grows cracks (damage_per_pass > 0), and the "
+                                         "locomotives' and wagons' parts of it",
+            "locomotive_share_of_rcf": "totals: the locomotives' part of "
+                                       "route_rcf_damage_per_pass (mean_locomotive_share: the "
+                                       "mean over segments of locomotive_share)",
             "mgt_to_level": "max(0, Miner level - initial_damage) / damage_per_mgt; Miner "
                             "levels 0.5, 1 and 3 mm / visible_crack_depth_mm",
             "wheels_per_rail": totals["n_wheels_per_rail"],

@@ -329,12 +329,12 @@ def test_interrupted_labelling_resumes_without_recomputing(world, tmp_path, sqli
     calls, stop = [], [3]
     original = gen.run_chunk
 
-    def counting(physics, chunk):  # generate's chunk runner, stopped once at the third chunk
+    def counting(physics, chunk, **kw):  # generate's chunk runner, stopped at the third chunk
         calls.append(len(chunk))
         if len(calls) == stop[0]:
             stop[0] = None
             raise _Interrupt
-        return original(physics, chunk)
+        return original(physics, chunk, **kw)
 
     monkeypatch.setattr(gen, "run_chunk", counting)
     with open_world_store(sqlite_url, world, tmp_path) as store:
