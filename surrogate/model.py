@@ -640,7 +640,8 @@ class TgammaEnsemble:
         if not hasattr(self, "net_"):
             raise RuntimeError("this TgammaEnsemble is not fitted yet: call fit() or load_model()")
 
-    def predict(self, conditions, *, batch_size: int = 4096) -> pd.DataFrame:
+    def predict(self, conditions, *, batch_size: int = 4096,
+                warn_domain: bool = True) -> pd.DataFrame:
         """Tγ per wheel [N], its ensemble standard deviation [N] and the domain flag.
 
         Parameters
@@ -650,6 +651,9 @@ class TgammaEnsemble:
             defaults there).
         batch_size : int
             Rows per forward pass (bounds memory), a positive integer.
+        warn_domain : bool
+            Log a warning when conditions lie outside the training domain (default; False
+            where the caller moves them outside on purpose, as training's uncertainty check).
 
         Returns
         -------
@@ -694,7 +698,7 @@ class TgammaEnsemble:
                 swap = mirror_swap_index(columns)
                 values[left] = values[left][:, np.concatenate([swap, swap + len(swap)])]
         flag, which = self.domain_flags(x)
-        if flag.any():
+        if warn_domain and flag.any():
             log.warning("%d of %d conditions outside the training domain (first: row %d, %s)",
                         int(flag.sum()), len(flag), int(np.flatnonzero(flag)[0]) + 1,
                         which[np.flatnonzero(flag)[0]])

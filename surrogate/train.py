@@ -121,7 +121,7 @@ def uncertainty_checks(model: TgammaEnsemble, conditions: pd.DataFrame, y_true: 
     outside.loc[which == 1, "curvature_1_m"] = sign[which == 1] / 150.0
     outside.loc[which == 2, "friction_coefficient"] = 0.8
     outside.loc[which == 3, "cant_m"] = 0.2
-    pred_out = model.predict(outside)
+    pred_out = model.predict(outside, warn_domain=False)   # outside on purpose
     return {"spearman_std_vs_abs_error": rho,
             "mean_abs_error_top_std_decile_n": float(err[std >= hi].mean()),
             "mean_abs_error_bottom_std_decile_n": float(err[std <= lo].mean()),
