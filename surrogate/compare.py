@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +25,7 @@ from physics.constants import DEFAULT_FRICTION_COEFFICIENT
 from physics.damage import SEVERITY_LEVELS
 from physics.errors import InputError
 from surrogate.scan import PLAN_COLUMNS, RAILS, SCAN_FORMAT, ScanResult
+from surrogate.scan.report import _jsonable
 
 #: Format tag of ``comparison.json``.
 COMPARE_FORMAT = "railtwin-compare/1"
@@ -300,18 +300,6 @@ def compare_to_dir(dir_a, dir_b, out_dir, labels=("A", "B")) -> Comparison:
             fh.flush()
             os.fsync(fh.fileno())
     return cmp_
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, float | np.floating):
-        return float(x) if math.isfinite(x) else None
-    return x
 
 
 __all__ = ["COMPARED", "KEY_COLUMNS", "Comparison", "compare_scans", "scenario_differences",
