@@ -112,17 +112,16 @@ def model_detail(path=None) -> dict:
             "training_time_s": side.get("training_time_s")}
 
 
-def training_sets(store: st.Store | None = None, *, models_folder=None,
-                  training_folder=None) -> pd.DataFrame:
+def training_sets(store: st.Store | None = None, *, models_folder=None) -> pd.DataFrame:
     """The training-set versions named by the model files, the registry and retraining runs.
 
     Returns
     -------
     pandas.DataFrame
         :data:`TRAINING_SET_COLUMNS`, one row per dataset hash (``used_by`` lists the model
-        files, registry versions and retraining runs that name it); the shipped folder
-        (``data/training``, its ``manifest.json``) gives ``n_rows`` and the physics version
-        where a model names its path.
+        files, registry versions and retraining runs that name it); the training folder a
+        model names (its ``manifest.json``; a relative path is from the repository root)
+        gives the physics version, the model's sidecar ``n_rows``.
     """
     from physics.params import DATA_DIR
 
@@ -138,21 +137,23 @@ def training_sets(store: st.Store | None = None, *, models_folder=None,
             if r[k] is None and v is not None:
                 r[k] = v
 
-    folder = Path(training_folder) if training_folder else DATA_DIR / "training"
-    manifest = {}
-    if (folder / "manifest.json").is_file():
+    def manifest_version(path):
+        """The physics version in the manifest of a model's training folder (a relative path
+        from the repository root, as sidecars record it), or None."""
+        if not path:
+            return None
+        folder = Path(path)
+        if not folder.is_absolute():
+            folder = DATA_DIR.parent / folder
         try:
-            manifest = json.loads((folder / "manifest.json").read_text())
-        except (OSError, ValueError):
-            manifest = {}
+            return json.loads((folder / "manifest.json").read_text()).get("physics_version")
+        except (OSError, ValueError, AttributeError):
+            return None
+
     for f in model_files(models_folder).itertuples():
-        side_path = Path(f.path)
-        detail = model_detail(side_path)
-        ds = detail["dataset"] or {}
-        physics = manifest.get("physics_version") if str(ds.get("path", "")).rstrip("/") \
-            .endswith(folder.name) else None
+        ds = model_detail(Path(f.path))["dataset"] or {}
         add(f.dataset_hash, f"model file {f.name}", ds.get("path"), ds.get("n_rows"),
-            physics)
+            manifest_version(ds.get("path")))
     if store is not None:
         for r in st.list_models(store).itertuples():
             add(r.training_set_hash, f"registry {r.version}")

@@ -35,6 +35,14 @@ def test_an_empty_store_gives_empty_tables_with_their_columns(sqlite_url):  # no
         row = ts[ts["dataset_hash"] == side["dataset_hash"]].iloc[0]
         assert "model file tgamma_ensemble" in row["used_by"]
         assert row["n_rows"] == side["dataset"]["n_rows"]
+        # each shipped model's set shows the physics version of its own folder's manifest
+        import json
+
+        from physics.params import DATA_DIR
+        for _, r in ts[ts["path"].notna()].iterrows():
+            manifest = json.loads((DATA_DIR.parent / r["path"] / "manifest.json").read_text())
+            assert r["physics_version"] == manifest["physics_version"]
+        assert ts["path"].str.contains("training_wagon_ore_92t").any()
 
 
 def test_registry_runs_gates_and_calibrations_as_the_retraining_job_records_them(
