@@ -105,23 +105,10 @@ class SurrogateVehicle:
 
         if self.has_traction:
             return validate_conditions(conditions, source=source)
-        from physics.vehicle.wagon import check_no_traction
+        from physics.vehicle import vehicle_model
+        from physics.vehicle.simulation import vehicle_conditions
 
-        try:
-            table = (conditions if isinstance(conditions, pd.DataFrame)
-                     else pd.DataFrame(conditions))
-        except (TypeError, ValueError):
-            return validate_conditions(conditions, source=source)   # raises its InputError
-        need_coupler = "coupler_force_n" not in table.columns
-        if need_coupler:
-            table = table.assign(coupler_force_n=0.0)   # placeholder, replaced below
-        frame = validate_conditions(table, source=source)
-        check_no_traction(frame["notch"].to_numpy(), source=source)
-        if need_coupler:
-            frame["coupler_force_n"] = np.asarray(self.coupler_balance(
-                speed_m_s=frame["speed_m_s"].to_numpy(float), notch=0,
-                curvature_1_m=frame["curvature_1_m"].to_numpy(float)), dtype=float)
-        return frame
+        return vehicle_conditions(conditions, vehicle_model(self.name), source=source)
 
     def coupler_balance(self, *, speed_m_s, notch, curvature_1_m):
         """The vehicle's steady coupler force FLong [N], the default of its conditions.

@@ -32,9 +32,10 @@ def _tgamma_columns(model):
     return [f"tgamma_{w}" for w in model.wheel_names]
 
 
-def _conditions(conditions, model, source):
-    """Validated conditions for ``model``; a vehicle without traction (a wagon) gets notch 0
-    checked and its own steady coupler force as the default."""
+def vehicle_conditions(conditions, model, *, source="conditions") -> pd.DataFrame:
+    """Validated conditions for ``model`` (:func:`physics.conditions.validate_conditions`); a
+    vehicle without traction (a wagon) gets notch 0 checked and its own steady coupler force
+    (``model.default_coupler_force_n``) as the default."""
     if model.traction is not None:
         return validate_conditions(conditions, source=source)
     try:
@@ -176,7 +177,7 @@ def steady_state(conditions, *, vehicle=None, n_jobs: int = 1, batch_size: int =
     if tgamma_model not in ("polach", "fastsim"):
         raise InputError("must be 'polach' or 'fastsim'", field="tgamma_model")
     model = vehicle_model(vehicle)
-    frame = _conditions(conditions, model, source)
+    frame = vehicle_conditions(conditions, model, source=source)
     spec = vehicle          # what the worker processes rebuild (cached there) the model from
     n = len(frame)
     if n == 0:
